@@ -1,0 +1,326 @@
+"""Scripted pick-and-place expert for the SO100 (privileged physics state, no camera).
+
+The expert reads the cube and cup poses from `MjData` at every call and returns the next
+6 absolute joint targets in LeRobot SO100 units (degrees about mid-range, gripper 0-100),
+one call per 30 Hz control step.
+
+Motion: approach above the cube (joint-space, minimum-jerk), descend, close the gripper, lift,
+carry above the cup, lower, open, retreat up and return home. Cartesian segments follow
+minimum-jerk straight lines of the `tcp` site with the fingers pointing down and the jaws
+aligned with a cube face; each control step solves IK (warm-started) for the interpolated pose.
+Speeds are capped (`ExpertParams`), so a wrist camera sees smooth, continuous motion.
+If the cube is not held after the lift (or drops while carried), the expert opens, backs up
+and tries again, up to `max_attempts` times.
+
+Targets compensate gravity: each arm target is the IK solution plus `qfrc_bias / kp`, so the
+position servos settle on the IK pose instead of sagging (a privileged feed-forward, like a
+well-tuned real servo's integral term).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from evla_sim.sim import ik, so100, stages
+
+
+@dataclass(frozen=True)
+class ExpertParams:
+    """Tunable expert settings. Lengths in m, speeds in m/s or rad/s, times in s."""
+
+    control_dt_s: float = 1.0 / 30.0
+    approach_height_m: float = 0.045
+    """tcp height above the grasp height for the pre-grasp pose."""
+    carry_height_m: float = 0.075
+    """tcp height above the table while carrying."""
+    release_clearance_m: float = 0.006
+    """Gap between the cube bottom and the cup rim at release."""
+    fingertip_clearance_m: float = 0.003
+    """Minimum gap between the finger tips and the table at the grasp."""
+    fingertip_beyond_tcp_m: float = 0.013
+    """How far the finger tips reach beyond the `tcp` site along the fingers."""
+    fixed_pad_offset_m: float = 0.0115
+    """Distance from the `tcp` site to the fixed pad face (site -y)."""
+    pad_clearance_m: float = 0.004
+    """Gap left between the cube and the fixed pad when descending."""
+    gripper_open_rad: float = 0.45
+    gripper_closed_rad: float = -0.174
+    cart_speed_m_s: float = 0.10
+    slow_speed_m_s: float = 0.05
+    joint_speed_rad_s: float = 1.2
+    gripper_time_s: float = 0.5
+    settle_time_s: float = 0.3
+    min_segment_s: float = 0.6
+    max_attempts: int = 4
+
+    def __post_init__(self):
+        if self.control_dt_s <= 0:
+            raise ValueError(f"control_dt_s={self.control_dt_s} must be positive")
+        for name in ("cart_speed_m_s", "slow_speed_m_s", "joint_speed_rad_s", "gripper_time_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name}={getattr(self, name)} must be positive")
+        if self.max_attempts < 1:
+            raise ValueError(f"max_attempts={self.max_attempts} must be >= 1")
+
+
+def _min_jerk(tau: float) -> float:
+    tau = min(max(tau, 0.0), 1.0)
+    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+
+
+def _wrap(a: float) -> float:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _yaw_of(xmat: np.ndarray) -> float:
+    r = xmat.reshape(3, 3)
+    return float(np.arctan2(r[1, 0], r[0, 0]))
+
+
+@dataclass
+class _Segment:
+    """One timed motion: joint-space (q0 -> q1) or Cartesian (p0 -> p1 at fixed rotation)."""
+
+    kind: str  # "joint", "cart" or "hold"
+    duration_s: float
+    grip0: float
+    grip1: float
+    q0: np.ndarray | None = None
+    q1: np.ndarray | None = None
+    p0: np.ndarray | None = None
+    p1: np.ndarray | None = None
+    rot: np.ndarray | None = None
+    elapsed_s: float = 0.0
+
+    @property
+    def done(self) -> bool:
+        return self.elapsed_s >= self.duration_s - 1e-9
+
+
+class PickPlaceExpert:
+    """Scripted pick-and-place: pick `cube`, drop it into `cup`.
+
+    Args:
+        model, data: the scene (see `evla_sim.sim.scene`); `data` is read, never written.
+        cube, cup: body names.
+        params: `ExpertParams`.
+        table_height_m: table top height (m); default: top of the `table_top` geom.
+
+    Call `reset()` at each episode start (after the env reset), then call the expert once per
+    control step: `action = expert()` -> float32 (6,) LeRobot SO100 units.
+    `phase` names the current step of the script; `done` is True once it has retreated home.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        cube: str = "cube",
+        cup: str = "cup",
+        params: ExpertParams = ExpertParams(),
+        table_height_m: float | None = None,
+    ):
+        self.model, self.data, self.cube, self.cup, self.params = model, data, cube, cup, params
+        model.body(cube), model.body(cup)  # raise KeyError early on bad names
+        if table_height_m is None:
+            g = model.geom("table_top")
+            table_height_m = float(data.geom("table_top").xpos[2] + g.size[2])
+        self.table_height_m = table_height_m
+        self._qadr = so100.joint_qpos_addresses(model)
+        self._dadr = so100.joint_dof_addresses(model)
+        self._act = so100.actuator_ids(model)
+        self._kp = model.actuator_gainprm[self._act, 0].copy()
+        self._limits = so100.joint_limits(model)
+        self._home = so100.home_qpos(model)
+        self._half = stages.cube_half_size_m(model, cube)
+        self.reset()
+
+    # ----------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the plan; the next call plans from the current state."""
+        self.phase = "start"
+        self.attempts = 0
+        self.done = False
+        self._seg: _Segment | None = None
+        self._queue: list[tuple[str, _Segment]] = []
+        self._q_des = self.data.qpos[self._qadr].copy()
+        self._rot = None
+
+    def __call__(self, obs=None) -> np.ndarray:
+        """Next action: float32 (6,) absolute joint targets in LeRobot SO100 units."""
+        dt = self.params.control_dt_s
+        if self._seg is None or self._seg.done:
+            self._next_segment()
+        seg = self._seg
+        seg.elapsed_s = min(seg.elapsed_s + dt, seg.duration_s)
+        s = _min_jerk(seg.elapsed_s / seg.duration_s) if seg.duration_s > 0 else 1.0
+        q = self._q_des.copy()
+        if seg.kind == "joint":
+            q[:5] = seg.q0 + s * (seg.q1 - seg.q0)
+        elif seg.kind == "cart":
+            target = seg.p0 + s * (seg.p1 - seg.p0)
+            q[:5] = self._ik(target, seg.rot, self._q_des[:5])
+        q[5] = seg.grip0 + s * (seg.grip1 - seg.grip0)
+        self._q_des = q
+        return so100.radians_to_lerobot(self._servo_targets(q), self._limits).astype(np.float32)
+
+    # ----------------------------------------------------------------------------------------
+    def _servo_targets(self, q: np.ndarray) -> np.ndarray:
+        """Position targets that make the servos settle at `q` despite gravity."""
+        target = q.copy()
+        target[:5] += self.data.qfrc_bias[self._dadr[:5]] / self._kp[:5]
+        return np.clip(target, self._limits[:, 0], self._limits[:, 1])
+
+    def _ik(self, pos: np.ndarray, rot: np.ndarray, q_init: np.ndarray) -> np.ndarray:
+        res = ik.solve_ik(self.model, self.data, pos, rot, q_init=q_init, max_iters=60)
+        return res.q
+
+    def _tcp(self) -> np.ndarray:
+        return self.data.site(so100.TCP_SITE).xpos.copy()
+
+    def _cube_pos(self) -> np.ndarray:
+        return self.data.body(self.cube).xpos.copy()
+
+    def _cup_pos(self) -> np.ndarray:
+        return self.data.body(self.cup).xpos.copy()
+
+    def _grasp_yaw(self, cube_pos: np.ndarray) -> float:
+        """Jaw-opening direction (world yaw) aligned with a cube face, wrist roll within 45 deg."""
+        cube_yaw = _yaw_of(self.data.body(self.cube).xmat)
+        pan = np.arctan2(cube_pos[1], cube_pos[0])
+        k = np.round((pan + np.pi / 2 - cube_yaw) / (np.pi / 2))
+        return float(_wrap(cube_yaw + k * np.pi / 2))
+
+    def _grasp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """tcp position and rotation for the grasp of the cube where it is now."""
+        p = self.params
+        cube = self._cube_pos()
+        yaw = self._grasp_yaw(cube)
+        rot = ik.downward_rotation(yaw)
+        jaw_y = rot[:, 1]
+        delta = self._half - p.fixed_pad_offset_m + p.pad_clearance_m
+        pos = cube - delta * jaw_y
+        z_min = self.table_height_m + p.fingertip_beyond_tcp_m + p.fingertip_clearance_m
+        pos[2] = max(cube[2], z_min)
+        return pos, rot
+
+    def _duration(self, dist: float, speed: float) -> float:
+        return max(self.params.min_segment_s, dist / speed)
+
+    def _cart(self, p1: np.ndarray, speed: float, grip: float | None = None) -> _Segment:
+        p0 = self._cart_start()
+        g0 = self._q_des[5]
+        return _Segment(
+            "cart",
+            self._duration(float(np.linalg.norm(p1 - p0)), speed),
+            g0,
+            g0 if grip is None else grip,
+            p0=p0,
+            p1=p1,
+            rot=self._rot,
+        )
+
+    def _cart_start(self) -> np.ndarray:
+        """Where the commanded tcp is now (forward kinematics of the last target)."""
+        scratch = mujoco.MjData(self.model)
+        scratch.qpos[:] = self.data.qpos
+        scratch.qpos[self._qadr] = self._q_des
+        mujoco.mj_kinematics(self.model, scratch)
+        return scratch.site(so100.TCP_SITE).xpos.copy()
+
+    def _hold(self, duration_s: float, grip: float | None = None) -> _Segment:
+        g0 = self._q_des[5]
+        return _Segment("hold", duration_s, g0, g0 if grip is None else grip)
+
+    def _joint_to(self, q1: np.ndarray, grip: float) -> _Segment:
+        q0 = self._q_des[:5].copy()
+        dur = self._duration(float(np.max(np.abs(q1 - q0))), self.params.joint_speed_rad_s)
+        return _Segment("joint", dur, self._q_des[5], grip, q0=q0, q1=q1)
+
+    # ----------------------------------------------------------------------------------------
+    def _next_segment(self) -> None:
+        """Advance the script: pick the next phase from the state and plan its segment."""
+        p = self.params
+        h = self.table_height_m
+        held = stages.cube_between_fingers(self.model, self.data, self.cube)
+        prev = self.phase
+
+        if prev in ("start", "retry_up"):
+            if self.attempts >= p.max_attempts:
+                self._go_home()
+                return
+            self.attempts += 1
+            pos, rot = self._grasp_pose()
+            self._rot = rot
+            pre = pos + np.array([0.0, 0.0, p.approach_height_m])
+            seed = self._home[:5].copy()
+            seed[0] = np.arctan2(pre[1], pre[0])
+            q1 = ik.solve_ik(self.model, self.data, pre, rot, q_init=seed).q
+            self._set("approach", self._joint_to(q1, p.gripper_open_rad))
+        elif prev == "approach":
+            pos, rot = self._grasp_pose()  # re-read: the cube may have been nudged
+            self._rot = rot
+            self._set("descend", self._cart(pos, p.slow_speed_m_s))
+        elif prev == "descend":
+            self._set("close", self._hold(p.gripper_time_s, p.gripper_closed_rad))
+        elif prev == "close":
+            self._set("settle", self._hold(p.settle_time_s))
+        elif prev == "settle":
+            up = self._cart_start()
+            up[2] = h + p.carry_height_m
+            self._set("lift", self._cart(up, p.slow_speed_m_s))
+        elif prev == "lift":
+            if not (held and stages.cube_lifted(self.data, self.cube, h, 0.02, self._half)):
+                self._retry()
+                return
+            self._set("carry", self._cart(self._above_cup(h + p.carry_height_m), p.cart_speed_m_s))
+        elif prev == "carry":
+            if not held:
+                self._retry()
+                return
+            rim = self._cup_rim_height()
+            grasp_below_tcp = self._cube_offset_below_tcp()
+            z = rim + p.release_clearance_m + self._half + grasp_below_tcp
+            self._set("lower", self._cart(self._above_cup(max(z, h + 0.05)), p.slow_speed_m_s))
+        elif prev == "lower":
+            self._set("release", self._hold(p.gripper_time_s, p.gripper_open_rad))
+        elif prev == "release":
+            self._set("drop_settle", self._hold(p.settle_time_s))
+        elif prev == "drop_settle":
+            up = self._cart_start()
+            up[2] = h + p.carry_height_m
+            self._set("retreat", self._cart(up, p.cart_speed_m_s))
+        elif prev == "retreat":
+            self._go_home()
+        elif prev == "home":
+            self.done = True
+            self._set("home", self._hold(1.0))
+        else:  # pragma: no cover - every phase is handled above
+            raise RuntimeError(f"unknown expert phase {prev!r}")
+
+    def _set(self, phase: str, seg: _Segment) -> None:
+        self.phase, self._seg = phase, seg
+
+    def _retry(self) -> None:
+        """Open, back up, and plan a new approach on the next segment."""
+        up = self._cart_start()
+        up[2] = max(up[2], self.table_height_m + self.params.carry_height_m)
+        self._set("retry_up", self._cart(up, self.params.slow_speed_m_s, self.params.gripper_open_rad))
+
+    def _go_home(self) -> None:
+        self._set("home", self._joint_to(self._home[:5].copy(), self._home[5]))
+
+    def _above_cup(self, z: float) -> np.ndarray:
+        cup = self._cup_pos()
+        return np.array([cup[0], cup[1], z])
+
+    def _cup_rim_height(self) -> float:
+        site = self.model.site(f"{self.cup}_inner")
+        return float(self.data.site(f"{self.cup}_inner").xpos[2] + site.size[1])
+
+    def _cube_offset_below_tcp(self) -> float:
+        """How far the held cube's centre hangs below the tcp (m), from the current state."""
+        return float(max(0.0, self._tcp()[2] - self._cube_pos()[2]))

@@ -1,0 +1,152 @@
+"""The simulated DAVIS346: one radiance stream feeds both the APS frames and the DVS events."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from evla_sim.events.types import empty_events
+from evla_sim.sensors.aps import ApsFrame, ExposureIntegrator, FixedPattern, readout
+from evla_sim.sensors.config import Davis346Config
+from evla_sim.sensors.dvs import DvsSimulator, draw_thresholds
+
+
+@dataclass(frozen=True)
+class SensorReading:
+    """What the camera produced while a batch of radiance frames was fed.
+
+    ``events``: the DVS events, :data:`~evla_sim.events.EVENT_DTYPE`, sorted by time.
+    ``frames``: the APS frames whose exposure ended inside the batch, oldest first.
+    """
+
+    events: np.ndarray
+    frames: tuple[ApsFrame, ...]
+
+
+class Davis346:
+    """A DAVIS346 camera model fed with linear radiance frames.
+
+    Args:
+        config: the camera configuration (:class:`~evla_sim.sensors.config.Davis346Config`).
+        rng: the episode generator. The camera spawns two children from it, one for the DVS
+            (shot noise, initial leak phases) and one for the APS (shot and read noise), so the
+            two outputs stay reproducible however frames are batched. Device properties
+            (threshold mismatch, PRNU, DSNU) come from ``config.device_seed`` instead.
+
+    Usage::
+
+        cam = Davis346(Davis346Config(), rng=np.random.default_rng(0))
+        reading = cam.feed(radiance, t_us, lux=20.0)   # (H, W, 3) or (N, H, W, 3) float
+        reading.events, reading.frames
+    """
+
+    def __init__(self, config: Davis346Config | None = None, rng: np.random.Generator | None = None):
+        self.config = config = config if config is not None else Davis346Config()
+        h, w = config.height, config.width
+        device_rng = np.random.default_rng(config.device_seed)
+        thresholds = draw_thresholds(config.dvs, h, w, device_rng)
+        aps_shape = (h, w) if config.bayer else (h, w, 3)
+        self.fixed_pattern = FixedPattern.draw(config.aps, aps_shape, device_rng)
+        rng = rng if rng is not None else np.random.default_rng()
+        dvs_rng, self._aps_rng = rng.spawn(2)
+        self.dvs = DvsSimulator(config.dvs, h, w, config.bayer, thresholds, dvs_rng)
+        self.exposure = ExposureIntegrator(config.aps, aps_shape, config.bayer)
+        self._t_last: int | None = None
+
+    @property
+    def thresholds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-pixel (ON, OFF) contrast thresholds, log units, (H, W) float64."""
+        return self.dvs.theta_on, self.dvs.theta_off
+
+    @property
+    def time_us(self) -> int | None:
+        """Timestamp of the last frame fed since the last reset (None before the first)."""
+        return self._t_last
+
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """Clear all state (pixel references, filters, refractory times, open exposures).
+
+        With ``rng`` the noise generators are re-spawned from it (same rng state, same output);
+        without, they continue their streams.
+        """
+        dvs_rng = None
+        if rng is not None:
+            dvs_rng, self._aps_rng = rng.spawn(2)
+        self.dvs.reset(dvs_rng)
+        self.exposure.reset()
+        self._t_last = None
+
+    def feed(self, radiance: np.ndarray, t_us, lux) -> SensorReading:
+        """Feed radiance frames taken at times ``t_us`` (microseconds) under ``lux``.
+
+        Args:
+            radiance: (H, W, 3) or (N, H, W, 3) float32/float64 relative radiance, finite, >= 0.
+            t_us: one integer timestamp or N of them, strictly increasing and after the last
+                frame fed.
+            lux: scene illuminance, a number >= 0 or one per frame.
+
+        Feeding N frames at once gives exactly the events and frames of feeding them one by one.
+        """
+        frames, times, luxes = self._validate(radiance, t_us, lux)
+        events = []
+        aps = []
+        cfg = self.config
+        for frame, t, lx in zip(frames, times, luxes):
+            frame = np.ascontiguousarray(frame, dtype=np.float32)
+            ev = self.dvs.step(frame, int(t), float(lx))
+            if ev.size:
+                events.append(ev)
+            for start, end, lux_s in self.exposure.push(frame, int(t), float(lx)):
+                image = readout(lux_s, (end - start) * 1e-6, cfg.aps, self.fixed_pattern,
+                                self._aps_rng, cfg.bayer)
+                aps.append(ApsFrame(image, start, end))
+            self._t_last = int(t)
+        events = np.concatenate(events) if events else empty_events()
+        return SensorReading(events, tuple(aps))
+
+    def _validate(self, radiance, t_us, lux):
+        cfg = self.config
+        if not isinstance(radiance, np.ndarray):
+            raise ValueError(f"radiance must be a numpy array; got {type(radiance).__name__}")
+        if radiance.dtype.kind != "f":
+            raise ValueError(f"radiance must be float32 or float64 relative radiance; got dtype {radiance.dtype}")
+        single = radiance.ndim == 3
+        frames = radiance[None] if single else radiance
+        if frames.ndim != 4 or frames.shape[1:] != (cfg.height, cfg.width, 3):
+            raise ValueError(
+                f"radiance must have shape ({cfg.height}, {cfg.width}, 3) or "
+                f"(N, {cfg.height}, {cfg.width}, 3); got {radiance.shape}"
+            )
+        n = frames.shape[0]
+        times = np.atleast_1d(np.asarray(t_us))
+        if times.dtype.kind not in "iu" and not (
+            times.dtype.kind == "f" and np.all(np.isfinite(times)) and np.all(times == np.round(times))
+        ):
+            raise ValueError(f"t_us must be integer microseconds; got {t_us!r}")
+        times = times.astype(np.int64)
+        if times.shape != (n,):
+            raise ValueError(f"got {n} radiance frame(s) but t_us has shape {times.shape}")
+        back = np.flatnonzero(np.diff(times) <= 0)
+        if back.size:
+            i = back[0]
+            raise ValueError(f"timestamps must strictly increase: t_us[{i + 1}]={times[i + 1]} after t_us[{i}]={times[i]}")
+        if self._t_last is not None and times[0] <= self._t_last:
+            raise ValueError(f"timestamp {times[0]} us is not after the last frame fed ({self._t_last} us)")
+        luxes = np.atleast_1d(np.asarray(lux, dtype=np.float64))
+        if luxes.shape == (1,):
+            luxes = np.repeat(luxes, n)
+        if luxes.shape != (n,):
+            raise ValueError(f"lux must be a number or one value per frame ({n}); got shape {luxes.shape}")
+        bad = np.flatnonzero(~np.isfinite(luxes) | (luxes < 0))
+        if bad.size:
+            raise ValueError(f"lux must be finite and >= 0; got {luxes[bad[0]]!r}")
+        lo, hi = float(frames.min()), float(frames.max())
+        if not (lo >= 0.0 and hi < np.inf):  # NaN fails both comparisons
+            bad = ~np.isfinite(frames) | (frames < 0)
+            i, y, x, c = np.argwhere(bad)[0]
+            raise ValueError(
+                f"radiance must be finite and >= 0; frame {i} pixel (y={y}, x={x}, channel {c}) "
+                f"is {frames[i, y, x, c]!r}"
+            )
+        return frames, times, luxes

@@ -1,0 +1,129 @@
+"""The DAVIS346 event pixels: a stateful wrapper around the numba kernels in ``_kernels``.
+
+State (all cleared by :meth:`DvsSimulator.reset`): the low-passed log intensity, the memorised
+reference level and the time of the last event of every pixel, and the time of the last frame.
+Per-pixel thresholds are a device property (drawn from the device seed, not the episode
+generator) and survive resets.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from evla_sim.events.types import EVENT_DTYPE, empty_events
+from evla_sim.sensors import _kernels
+from evla_sim.sensors.config import DvsConfig
+
+_NEVER_US = np.iinfo(np.int64).min // 4
+
+
+def draw_thresholds(config: DvsConfig, height: int, width: int, device_rng: np.random.Generator):
+    """Per-pixel (ON, OFF) contrast thresholds in log units, float64 (H, W) each."""
+    shape = (height, width)
+    on = config.threshold_on + config.threshold_sigma * device_rng.standard_normal(shape)
+    off = config.threshold_off + config.threshold_sigma * device_rng.standard_normal(shape)
+    return np.maximum(on, config.threshold_min), np.maximum(off, config.threshold_min)
+
+
+class DvsSimulator:
+    """Converts a stream of radiance frames into DVS events.
+
+    Args:
+        config: the DVS settings.
+        height, width: sensor size in pixels.
+        bayer: each pixel sees its RGGB channel (True) or luminance (False).
+        thresholds: per-pixel (ON, OFF) thresholds from :func:`draw_thresholds`.
+        rng: the generator for shot noise and the initial leak phases.
+    """
+
+    def __init__(self, config: DvsConfig, height: int, width: int, bayer: bool,
+                 thresholds: tuple[np.ndarray, np.ndarray], rng: np.random.Generator):
+        self.config = config
+        self.height, self.width, self.bayer = height, width, bayer
+        self.theta_on, self.theta_off = thresholds
+        shape = (height, width)
+        self._lp_log = np.zeros(shape)
+        self._lp_prev = np.zeros(shape)
+        self._ref = np.zeros(shape)
+        self._last_t = np.full(shape, _NEVER_US, dtype=np.int64)
+        self._n_cross = np.zeros(shape, dtype=np.int64)
+        self._noise_cum = np.zeros(height * width)
+        self._intensity = np.zeros(shape, dtype=np.float32)
+        self._log_buf = np.zeros(shape, dtype=np.float32)
+        self.reset(rng)
+
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """Clear all pixel state; the next frame re-initialises the photoreceptors."""
+        if rng is not None:
+            self.rng = rng
+        self._last_t.fill(_NEVER_US)
+        self._t_prev: int | None = None
+
+    @property
+    def started(self) -> bool:
+        return self._t_prev is not None
+
+    def step(self, frame: np.ndarray, t_us: int, lux: float) -> np.ndarray:
+        """Take the next radiance frame at ``t_us``; return the events since the previous frame.
+
+        Inputs are assumed validated by the caller (:class:`~evla_sim.sensors.davis.Davis346`).
+        The first frame after a reset only initialises the pixels and returns no events.
+        """
+        cfg = self.config
+        if self._t_prev is None:
+            self._lp_log[:] = self._log_intensity(frame, lux)
+            self._ref[:] = self._lp_log
+            if cfg.noise and cfg.leak_rate_hz > 0:
+                # pixels start at random points of their leak cycle, as on a real sensor
+                self._ref -= self.rng.random((self.height, self.width)) * self.theta_on
+            self._t_prev = int(t_us)
+            return empty_events()
+        t0, t1 = self._t_prev, int(t_us)
+        dt_s = (t1 - t0) * 1e-6
+        leak = cfg.leak_rate_hz if cfg.noise else 0.0
+        shot = cfg.shot_noise_hz_at_1lux if cfg.noise else 0.0
+        log_intensity = self._log_intensity(frame, lux)
+        n_signal = _kernels.dvs_photoreceptor(
+            self._intensity, log_intensity, dt_s, cfg.cutoff_hz_per_lux, cfg.cutoff_max_hz,
+            self.theta_on, self.theta_off, leak, shot, cfg.shot_noise_knee_hz,
+            self._lp_log, self._lp_prev, self._ref, self._n_cross, self._noise_cum,
+        )
+        noise_pix, noise_t, noise_p = self._draw_shot_noise(t0, t1, shot > 0)
+        capacity = n_signal + noise_pix.size
+        x = np.empty(capacity, np.uint16)
+        y = np.empty(capacity, np.uint16)
+        t = np.empty(capacity, np.int64)
+        p = np.empty(capacity, np.int8)
+        n = _kernels.dvs_emit(
+            self._n_cross, self._lp_prev, self._lp_log, self._ref, self.theta_on, self.theta_off,
+            self._last_t, t0, t1, cfg.refractory_us, noise_pix, noise_t, noise_p, x, y, t, p,
+        )
+        self._t_prev = t1
+        events = np.empty(n, dtype=EVENT_DTYPE)
+        if t1 - t0 <= 16 * n + 65_536:
+            _kernels.sort_by_time(events, x, y, t, p, n, t0, t1)
+        else:  # long gap between frames: a comparison sort is cheaper than counting
+            order = np.argsort(t[:n], kind="stable")
+            events["x"], events["y"], events["t"], events["p"] = x[order], y[order], t[order], p[order]
+        return events
+
+    def _log_intensity(self, frame: np.ndarray, lux: float) -> np.ndarray:
+        """Fill ``_intensity`` (lux, dark floor included) and return its log (float32)."""
+        _kernels.pixel_intensity(frame, float(lux), self.bayer, self.config.dark_lux, self._intensity)
+        return np.log(self._intensity, out=self._log_buf)
+
+    def _draw_shot_noise(self, t0: int, t1: int, enabled: bool):
+        """Shot-noise events of (t0, t1]: pixels drawn in proportion to their expected count.
+
+        Returns (pixel, t, p) sorted by pixel then time.
+        """
+        expected = float(self._noise_cum[-1]) if enabled else 0.0
+        if expected <= 0:
+            return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int8)
+        n = int(self.rng.poisson(expected))
+        u = self.rng.random(n) * expected
+        pix = np.minimum(np.searchsorted(self._noise_cum, u, side="right"), self._noise_cum.size - 1)
+        t = t0 + 1 + np.floor(self.rng.random(n) * (t1 - t0)).astype(np.int64)
+        p = np.where(self.rng.random(n) < 0.5, 1, -1).astype(np.int8)
+        order = np.lexsort((t, pix))
+        return pix[order].astype(np.int64), t[order], p[order]
