@@ -16,31 +16,36 @@ TWO_PI = 2.0 * math.pi
 
 
 @numba.njit(cache=True, fastmath=True)
-def pixel_intensity(frame, lux, bayer, dark_lux, out):
-    """out[y, x] = lux * (radiance seen by the pixel) + dark_lux, float32 (lux)."""
+def pixel_intensity(frame, lux, bayer, dark_lux, cutoff_hz_per_lux, cutoff_max_hz, out, cutoff_hz):
+    """out = lux * (radiance seen by the pixel) + dark_lux (lux), and the photoreceptor cutoff
+    cutoff_hz = min(cutoff_hz_per_lux * out, cutoff_max_hz) (Hz); both (H, W) float32."""
     h, w = out.shape
     lux = np.float32(lux)
     dark = np.float32(dark_lux)
+    per_lux = np.float32(cutoff_hz_per_lux)
+    fmax = np.float32(cutoff_max_hz)
     for y in range(h):
         for x in range(w):
             if bayer:
                 v = frame[y, x, (x & 1) + (y & 1)]
             else:
                 v = LUMA_R * frame[y, x, 0] + LUMA_G * frame[y, x, 1] + LUMA_B * frame[y, x, 2]
-            out[y, x] = lux * v + dark
+            inten = lux * v + dark
+            out[y, x] = inten
+            cutoff_hz[y, x] = min(per_lux * inten, fmax)
 
 
 @numba.njit(cache=True, fastmath=True)
 def dvs_photoreceptor(
-    intensity, log_intensity, dt_s, cutoff_hz_per_lux, cutoff_max_hz,
+    intensity, log_intensity, cutoff_hz, filter_gain, dt_s,
     theta_on, theta_off, leak_rate_hz, shot_hz_at_1lux, shot_knee_hz,
     lp_log, lp_prev, ref, n_cross, noise_cum,
 ):
     """Advance every pixel by one frame interval of ``dt_s`` seconds.
 
-    Low-passes the log intensity with a first-order filter of cutoff
-    fc = min(cutoff_hz_per_lux * I, cutoff_max_hz) (implicit-Euler step, stable for any dt;
-    ``lp_prev`` receives the old value), applies the leak drift to the reference, writes the
+    Low-passes the log intensity with a first-order filter of cutoff ``cutoff_hz`` through its
+    per-pixel step gain ``filter_gain`` = 1 - exp(-2 pi fc dt) (exact for an input held over the
+    interval, stable for any dt; ``lp_prev`` receives the old value), applies the leak drift to the reference, writes the
     signed number of threshold crossings per pixel to ``n_cross`` and the running sum of expected
     shot-noise events to ``noise_cum`` (flat). Returns the total number of crossings. The
     references are moved by dvs_emit.
@@ -48,17 +53,13 @@ def dvs_photoreceptor(
     h, w = lp_log.shape
     total = 0
     cum = 0.0
-    two_pi_dt = TWO_PI * dt_s
     shot_dt = shot_hz_at_1lux * dt_s
     for y in range(h):
         for x in range(w):
             inten = intensity[y, x]
-            fc = cutoff_hz_per_lux * inten
-            if fc > cutoff_max_hz:
-                fc = cutoff_max_hz
-            g = two_pi_dt * fc
+            fc = cutoff_hz[y, x]
             old = lp_log[y, x]
-            new = old + (g / (1.0 + g)) * (log_intensity[y, x] - old)
+            new = old + filter_gain[y, x] * (log_intensity[y, x] - old)
             lp_prev[y, x] = old
             lp_log[y, x] = new
             r = ref[y, x] - leak_rate_hz * theta_on[y, x] * dt_s
@@ -124,6 +125,8 @@ def dvs_emit(
                 elif frac > 1.0:
                     frac = 1.0
                 sig_t = t0 + int(frac * span + 0.5)
+                if sig_t <= t0:
+                    sig_t = t0 + 1  # events belong to the interval (t0, t1]
             noise_here = k < n_noise and noise_pix[k] == i
             if j > total and not noise_here:
                 break
@@ -170,7 +173,7 @@ def sort_by_time(out, x, y, t, p, n, t0, t1):
 def integrate_segment(integral, frame0, frame1, lux0, lux1, dt_s, bayer, tau_s):
     """Add the integral of illuminance (radiance x lux) over [0, tau_s] of a segment of length
     ``dt_s`` seconds whose value goes linearly from frame0*lux0 to frame1*lux1, to ``integral``
-    (lux seconds per pixel and channel: (H, W, 3) or (H, W) for Bayer)."""
+    (lux seconds per pixel and channel: (H, W, 3), or (H, W, 1) for Bayer)."""
     h = integral.shape[0]
     w = integral.shape[1]
     # int_0^tau (a + (b - a) s / dt) ds = tau * a + tau^2 / (2 dt) * (b - a)
@@ -182,7 +185,7 @@ def integrate_segment(integral, frame0, frame1, lux0, lux1, dt_s, bayer, tau_s):
         for y in range(h):
             for x in range(w):
                 c = (x & 1) + (y & 1)
-                integral[y, x] += a * frame0[y, x, c] + b * frame1[y, x, c]
+                integral[y, x, 0] += a * frame0[y, x, c] + b * frame1[y, x, c]
     else:
         for y in range(h):
             for x in range(w):

@@ -55,7 +55,7 @@ def readout(
     rng: np.random.Generator,
     bayer: bool,
 ) -> np.ndarray:
-    """Digitise one exposure: (H, W, 3) or Bayer (H, W) lux-seconds -> (H, W, 3) uint8 RGB.
+    """Digitise one exposure: (H, W, 3) or Bayer (H, W, 1) lux-seconds -> (H, W, 3) uint8 RGB.
 
     electrons = lux_s x electrons_per_lux_s x PRNU + dark_current x exposure + DSNU, then shot
     noise (Poisson; a Gaussian of equal mean and variance above ``gaussian_shot_above_e``
@@ -76,7 +76,7 @@ def readout(
         255.0 / (config.adc_max_dn - config.black_level_dn), rng, scaled,
     )
     if bayer:
-        scaled = demosaic(scaled)
+        scaled = demosaic(scaled[:, :, 0])
     np.rint(scaled, out=scaled)
     np.clip(scaled, 0.0, 255.0, out=scaled)
     return scaled.astype(np.uint8)

@@ -139,7 +139,7 @@ class DvsConfig:
     cutoff_max_hz: float = 3000.0
     dark_lux: float = 0.05
     leak_rate_hz: float = 0.1
-    shot_noise_hz_at_1lux: float = 8.0
+    shot_noise_hz_at_1lux: float = 12.0
     shot_noise_knee_hz: float = 10.0
     noise: bool = True
 

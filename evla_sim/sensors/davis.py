@@ -46,7 +46,7 @@ class Davis346:
         h, w = config.height, config.width
         device_rng = np.random.default_rng(config.device_seed)
         thresholds = draw_thresholds(config.dvs, h, w, device_rng)
-        aps_shape = (h, w) if config.bayer else (h, w, 3)
+        aps_shape = (h, w, 1) if config.bayer else (h, w, 3)
         self.fixed_pattern = FixedPattern.draw(config.aps, aps_shape, device_rng)
         rng = rng if rng is not None else np.random.default_rng()
         dvs_rng, self._aps_rng = rng.spawn(2)

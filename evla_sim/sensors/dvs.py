@@ -50,6 +50,8 @@ class DvsSimulator:
         self._noise_cum = np.zeros(height * width)
         self._intensity = np.zeros(shape, dtype=np.float32)
         self._log_buf = np.zeros(shape, dtype=np.float32)
+        self._cutoff_hz = np.zeros(shape, dtype=np.float32)
+        self._gain = np.zeros(shape, dtype=np.float32)
         self.reset(rng)
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
@@ -83,8 +85,11 @@ class DvsSimulator:
         leak = cfg.leak_rate_hz if cfg.noise else 0.0
         shot = cfg.shot_noise_hz_at_1lux if cfg.noise else 0.0
         log_intensity = self._log_intensity(frame, lux)
+        gain = np.multiply(self._cutoff_hz, np.float32(-2.0 * np.pi * dt_s), out=self._gain)
+        np.expm1(gain, out=gain)
+        np.negative(gain, out=gain)  # 1 - exp(-2 pi fc dt)
         n_signal = _kernels.dvs_photoreceptor(
-            self._intensity, log_intensity, dt_s, cfg.cutoff_hz_per_lux, cfg.cutoff_max_hz,
+            self._intensity, log_intensity, self._cutoff_hz, gain, dt_s,
             self.theta_on, self.theta_off, leak, shot, cfg.shot_noise_knee_hz,
             self._lp_log, self._lp_prev, self._ref, self._n_cross, self._noise_cum,
         )
@@ -108,8 +113,10 @@ class DvsSimulator:
         return events
 
     def _log_intensity(self, frame: np.ndarray, lux: float) -> np.ndarray:
-        """Fill ``_intensity`` (lux, dark floor included) and return its log (float32)."""
-        _kernels.pixel_intensity(frame, float(lux), self.bayer, self.config.dark_lux, self._intensity)
+        """Fill ``_intensity`` (lux, dark floor included) and ``_cutoff_hz``; return log intensity."""
+        cfg = self.config
+        _kernels.pixel_intensity(frame, float(lux), self.bayer, cfg.dark_lux, cfg.cutoff_hz_per_lux,
+                                 cfg.cutoff_max_hz, self._intensity, self._cutoff_hz)
         return np.log(self._intensity, out=self._log_buf)
 
     def _draw_shot_noise(self, t0: int, t1: int, enabled: bool):
