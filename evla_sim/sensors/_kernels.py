@@ -169,7 +169,7 @@ def sort_by_time(out, x, y, t, p, n, t0, t1):
         out[j].p = p[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def integrate_segment(integral, frame0, frame1, lux0, lux1, dt_s, bayer, tau_s):
     """Add the integral of illuminance (radiance x lux) over [0, tau_s] of a segment of length
     ``dt_s`` seconds whose value goes linearly from frame0*lux0 to frame1*lux1, to ``integral``
@@ -187,10 +187,11 @@ def integrate_segment(integral, frame0, frame1, lux0, lux1, dt_s, bayer, tau_s):
                 c = (x & 1) + (y & 1)
                 integral[y, x, 0] += a * frame0[y, x, c] + b * frame1[y, x, c]
     else:
-        for y in range(h):
-            for x in range(w):
-                for c in range(3):
-                    integral[y, x, c] += a * frame0[y, x, c] + b * frame1[y, x, c]
+        acc = integral.ravel()
+        f0 = frame0.ravel()
+        f1 = frame1.ravel()
+        for i in range(acc.size):
+            acc[i] += a * f0[i] + b * f1[i]
 
 
 @numba.njit(cache=True, inline="always")

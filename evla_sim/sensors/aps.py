@@ -87,95 +87,105 @@ class ExposureIntegrator:
 
     Frames end on a fixed clock: at ``t_first + k * frame_period`` (k = 0, 1, ...), where
     ``t_first`` is the time of the first radiance frame after a reset; frame k's exposure window
-    is [end - exposure, end]. The scene before the first radiance frame is taken to be static
-    (equal to that frame), so frame 0 is available at once. Exposure may exceed the frame period
-    (windows then overlap); memory holds one running integral plus one snapshot per open window,
-    (exposure / period + 1) arrays of (H, W, C) float64.
+    is [end - exposure, end]. Between radiance frames the illuminance is interpolated linearly,
+    so a frame integrates every radiance frame in its window weighted by its share of it. The
+    scene before the first radiance frame is taken to be static (equal to that frame), so frame
+    0 is available at once.
+
+    Implementation: a running integral S (float64) is advanced only over segments that overlap
+    a window; each window keeps a snapshot of S at its start, and its exposure is S(end) minus
+    that snapshot. Exposure may exceed the frame period (windows then overlap); memory is one
+    (H, W, C) float64 array per open window, about exposure / period + 2 of them.
     """
 
     def __init__(self, config: ApsConfig, shape: tuple[int, ...], bayer: bool):
         self.config = config
         self.bayer = bayer
         self.shape = shape
-        self._integral = np.zeros(shape)  # lux seconds since t_first
+        self._integral = np.zeros(shape)
+        self._exposure_us = int(round(config.exposure_s * 1e6))
         self.reset()
 
     def reset(self) -> None:
+        """Forget the stream: the next frame restarts the frame clock."""
         self._integral.fill(0.0)
         self._t_first: int | None = None
-        self._t_prev: int | None = None
+        self._t_prev = 0
         self._frame_prev: np.ndarray | None = None
         self._lux_prev = 0.0
         self._first_frame: np.ndarray | None = None
         self._first_lux = 0.0
-        self._next_k = 0
-        self._snapshots: dict[int, np.ndarray] = {}  # frame index -> integral at window start
+        self._next_k = 0  # the oldest frame not yet emitted
+        self._snapshots: dict[int, np.ndarray] = {}  # frame index -> S at its window start
 
     def _end_us(self, k: int) -> int:
         return self._t_first + int(round(k * self.config.frame_period_us))
 
     def _start_us(self, k: int) -> int:
-        return self._end_us(k) - int(round(self.config.exposure_s * 1e6))
-
-    def _pre_start(self, k: int) -> np.ndarray:
-        """Integral at a window start before t_first (negative: the held first frame)."""
-        held = np.zeros(self.shape)
-        tau_s = (self._start_us(k) - self._t_first) * 1e-6
-        _kernels.integrate_segment(held, self._first_frame, self._first_frame,
-                                   self._first_lux, self._first_lux, 1.0, self.bayer, -tau_s)
-        held *= -1.0
-        return held
+        return self._end_us(k) - self._exposure_us
 
     def push(self, frame: np.ndarray, t_us: int, lux: float) -> list[tuple[int, int, np.ndarray]]:
-        """Take the next radiance frame; return the windows that closed: (start_us, end_us,
-        integrated lux-seconds)."""
-        t_us = int(t_us)
-        closed = []
+        """Take the next radiance frame (float32, (H, W, 3)) at ``t_us``.
+
+        Returns the frames whose window closed, as (start_us, end_us, lux-seconds per pixel and
+        channel), oldest first.
+        """
+        t_us, lux = int(t_us), float(lux)
         if self._t_first is None:
-            self._t_first = self._t_prev = t_us
+            self._t_first = t_us
             self._first_frame = frame.copy()
-            self._first_lux = float(lux)
+            self._first_lux = lux
+            closed = [(0, self._integral.copy())]  # S(t_first) = 0
         else:
-            t0 = self._t_prev
-            dt_s = (t_us - t0) * 1e-6
-            # snapshots for windows that open inside (t0, t_us]
-            k = self._next_k
-            while self._start_us(k) <= t_us:
-                start = self._start_us(k)
-                if start > t0 and k not in self._snapshots:
-                    snap = self._integral.copy()
-                    _kernels.integrate_segment(snap, self._frame_prev, frame, self._lux_prev,
-                                               float(lux), dt_s, self.bayer, (start - t0) * 1e-6)
-                    self._snapshots[k] = snap
-                k += 1
-            # windows that close inside (t0, t_us]: integral at their end
-            ends = []
-            k = self._next_k
-            while self._end_us(k) <= t_us:
-                ends.append(k)
-                k += 1
-            for k in ends:
-                end = self._end_us(k)
-                if end == t_us:
-                    continue  # computed after the full segment below
-                at_end = self._integral.copy()
-                _kernels.integrate_segment(at_end, self._frame_prev, frame, self._lux_prev,
-                                           float(lux), dt_s, self.bayer, (end - t0) * 1e-6)
-                closed.append((k, at_end))
-            _kernels.integrate_segment(self._integral, self._frame_prev, frame, self._lux_prev,
-                                       float(lux), dt_s, self.bayer, dt_s)
-            if ends and self._end_us(ends[-1]) == t_us:
-                closed.append((ends[-1], self._integral.copy()))
-        if self._t_first == t_us:  # frame 0 closes at once
-            closed.append((0, self._integral.copy()))
+            closed = self._advance(frame, t_us, lux)
+        k = self._next_k + len(closed)
+        while self._start_us(k) <= t_us:  # windows opening exactly now
+            if self._start_us(k) == t_us and k not in self._snapshots:
+                self._snapshots[k] = self._integral.copy()
+            k += 1
         self._t_prev = t_us
         self._frame_prev = frame.copy()  # the caller may reuse its buffer
-        self._lux_prev = float(lux)
-        results = []
+        self._lux_prev = lux
+        out = []
         for k, at_end in closed:
-            start = self._snapshots.pop(k, None)
-            if start is None:
-                start = self._pre_start(k)
-            results.append((self._start_us(k), self._end_us(k), at_end - start))
+            at_end -= self._snapshots.pop(k) if k in self._snapshots else self._held_before_first(k)
+            out.append((self._start_us(k), self._end_us(k), at_end))
             self._next_k = k + 1
-        return results
+        return out
+
+    def _advance(self, frame: np.ndarray, t1: int, lux1: float) -> list[tuple[int, np.ndarray]]:
+        t0 = self._t_prev
+        if self._start_us(self._next_k) >= t1:
+            return []  # no window overlaps (t0, t1): S need not move
+        dt_s = (t1 - t0) * 1e-6
+
+        def integral_at(t: int) -> np.ndarray:
+            partial = self._integral.copy()
+            _kernels.integrate_segment(partial, self._frame_prev, frame, self._lux_prev, lux1,
+                                       dt_s, self.bayer, (t - t0) * 1e-6)
+            return partial
+
+        k = self._next_k
+        while self._start_us(k) < t1:
+            if self._start_us(k) > t0 and k not in self._snapshots:
+                self._snapshots[k] = integral_at(self._start_us(k))
+            k += 1
+        closed = []
+        k = self._next_k
+        while self._end_us(k) < t1:
+            closed.append((k, integral_at(self._end_us(k))))
+            k += 1
+        _kernels.integrate_segment(self._integral, self._frame_prev, frame, self._lux_prev, lux1,
+                                   dt_s, self.bayer, dt_s)
+        if self._end_us(k) == t1:
+            closed.append((k, self._integral.copy()))
+        return closed
+
+    def _held_before_first(self, k: int) -> np.ndarray:
+        """S at a window start before (or at) t_first: minus the held first frame's share."""
+        held = np.zeros(self.shape)
+        before_s = (self._t_first - self._start_us(k)) * 1e-6
+        _kernels.integrate_segment(held, self._first_frame, self._first_frame, self._first_lux,
+                                   self._first_lux, before_s, self.bayer, before_s)
+        held *= -1.0
+        return held

@@ -141,3 +141,17 @@ def test_bayer_mode_keeps_colour_and_calibration():
     assert (r - g) == pytest.approx(g - b, rel=0.15)
     grey = camera(bayer=True).feed(STILL.render(0), 0, 200).frames[0].image
     assert 55 <= grey.mean() <= 65
+
+
+def test_sparse_renders_are_interpolated_linearly_inside_each_window():
+    # radiance ramps linearly; renders every 50 ms, frames every 33.3 ms with 20 ms exposure
+    aps = quiet_aps(exposure_s=0.020, black_level_dn=0.0)
+    cam = camera(aps=aps)
+    t = np.arange(0, 400_001, 50_000)
+    ramp = lambda t_us: 0.1 + 0.8 * t_us / 400_000  # noqa: E731
+    reading = cam.feed(np.stack([uniform_frame(ramp(ti)) for ti in t]), t, 200)
+    assert len(reading.frames) == 13  # ends at 0, 33.3, ..., 400 ms
+    scale = 200 * aps.exposure_s * aps.electrons_per_lux_s * aps.conversion_gain_dn_per_e * 255 / 1023
+    for f in reading.frames[1:]:
+        mid = (f.t_start_us + f.t_end_us) / 2
+        assert f.image.mean() == pytest.approx(ramp(mid) * scale, abs=0.6)
