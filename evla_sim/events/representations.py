@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from evla_sim.events import _kernels
 from evla_sim.events.bayer import demosaic
 
 
@@ -98,7 +99,11 @@ def min_max_normalise(a: np.ndarray) -> np.ndarray:
 
 def count_frame(events: np.ndarray, height: int, width: int, bayer: bool = False) -> np.ndarray:
     """The paper's event frame E = D(Norm(E-tilde)) (Eq. 3): (H, W, 3) float32 in [0, 1]."""
-    return _to_three_channels(min_max_normalise(event_count(events, height, width)), bayer)
+    if bayer:
+        return _to_three_channels(min_max_normalise(event_count(events, height, width)), bayer)
+    out = np.empty((height, width, 3), dtype=np.float32)
+    _kernels.normalised_count_rgb(events["x"], events["y"], height, width, out)
+    return out
 
 
 def polarity_sum_frame(events: np.ndarray, height: int, width: int, bayer: bool = False) -> np.ndarray:

@@ -46,11 +46,24 @@ class ExpertParams:
     """Distance from the `tcp` site to the fixed pad face (site -y)."""
     pad_clearance_m: float = 0.004
     """Gap left between the cube and the fixed pad when descending."""
-    gripper_open_rad: float = 0.45
-    gripper_closed_rad: float = -0.174
-    cart_speed_m_s: float = 0.10
-    slow_speed_m_s: float = 0.05
-    joint_speed_rad_s: float = 1.2
+    gripper_open_rad: float = 0.3
+    open_finger_reach_m: float = 0.055
+    """How far the open moving finger reaches from the cube centre along the jaw opening."""
+    finger_cup_clearance_m: float = 0.008
+    """Keep the open moving finger this far outside the cup's outer radius."""
+    grip_squeeze_rad: float = 0.04
+    """Close the gripper this far past the angle where the pads meet the cube (about
+    kp * 0.04 = 2 N m of squeeze); never past the closed end of the range."""
+    pad_gap_at_zero_m: float = 0.0225
+    """Distance between the pad faces at gripper = 0 (see the MJCF)."""
+    pad_lever_m: float = 0.085
+    """Distance from the moving jaw's hinge to its pad centre."""
+    cart_speed_m_s: float = 0.15
+    """Peak tcp speed of free-space Cartesian moves."""
+    slow_speed_m_s: float = 0.07
+    """Peak tcp speed near the cube and the cup."""
+    joint_speed_rad_s: float = 1.5
+    """Peak joint speed of joint-space moves."""
     gripper_time_s: float = 0.5
     settle_time_s: float = 0.3
     min_segment_s: float = 0.6
@@ -188,11 +201,37 @@ class PickPlaceExpert:
         return self.data.body(self.cup).xpos.copy()
 
     def _grasp_yaw(self, cube_pos: np.ndarray) -> float:
-        """Jaw-opening direction (world yaw) aligned with a cube face, wrist roll within 45 deg."""
+        """Jaw-opening direction (world yaw) aligned with a cube face.
+
+        Of the four face-aligned choices, the one needing the least wrist roll whose open moving
+        finger stays clear of the cup; wrist roll is then within 45 deg (or 135 deg near the
+        cup).
+        """
         cube_yaw = _yaw_of(self.data.body(self.cube).xmat)
         pan = np.arctan2(cube_pos[1], cube_pos[0])
-        k = np.round((pan + np.pi / 2 - cube_yaw) / (np.pi / 2))
-        return float(_wrap(cube_yaw + k * np.pi / 2))
+        candidates = [_wrap(cube_yaw + k * np.pi / 2) for k in range(4)]
+        rolls = [abs(_wrap(pan + np.pi / 2 - psi)) for psi in candidates]
+        order = np.argsort(rolls)
+        cup = self._cup_pos()
+        keep_out = self._cup_outer_radius() + self.params.finger_cup_clearance_m
+        for i in order:
+            psi = candidates[i]
+            if rolls[i] > self._limits[4, 1] - 0.1:
+                continue
+            tip = cube_pos[:2] + self.params.open_finger_reach_m * np.array([np.cos(psi), np.sin(psi)])
+            if np.hypot(*(tip - cup[:2])) >= keep_out:
+                return float(psi)
+        return float(candidates[order[0]])
+
+    def _cup_outer_radius(self) -> float:
+        """Largest horizontal extent of the cup's geoms from its centre (m)."""
+        body = self.model.body(self.cup)
+        adr, num = body.geomadr[0], body.geomnum[0]
+        r = 0.0
+        for g in range(adr, adr + num):
+            pos = self.model.geom_pos[g]
+            r = max(r, float(np.hypot(pos[0], pos[1]) + np.max(self.model.geom_size[g][:2])))
+        return r
 
     def _grasp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """tcp position and rotation for the grasp of the cube where it is now."""
@@ -207,8 +246,9 @@ class PickPlaceExpert:
         pos[2] = max(cube[2], z_min)
         return pos, rot
 
-    def _duration(self, dist: float, speed: float) -> float:
-        return max(self.params.min_segment_s, dist / speed)
+    def _duration(self, dist: float, peak_speed: float) -> float:
+        """Duration of a minimum-jerk move whose peak speed is `peak_speed` (peak = 1.875 x mean)."""
+        return max(self.params.min_segment_s, 1.875 * dist / peak_speed)
 
     def _cart(self, p1: np.ndarray, speed: float, grip: float | None = None) -> _Segment:
         p0 = self._cart_start()
@@ -265,7 +305,7 @@ class PickPlaceExpert:
             self._rot = rot
             self._set("descend", self._cart(pos, p.slow_speed_m_s))
         elif prev == "descend":
-            self._set("close", self._hold(p.gripper_time_s, p.gripper_closed_rad))
+            self._set("close", self._hold(p.gripper_time_s, self._grip_closed_rad()))
         elif prev == "close":
             self._set("settle", self._hold(p.settle_time_s))
         elif prev == "settle":
@@ -300,6 +340,12 @@ class PickPlaceExpert:
             self._set("home", self._hold(1.0))
         else:  # pragma: no cover - every phase is handled above
             raise RuntimeError(f"unknown expert phase {prev!r}")
+
+    def _grip_closed_rad(self) -> float:
+        """Gripper target for the grasp: pad contact angle for this cube minus the squeeze."""
+        p = self.params
+        s = np.clip((2 * self._half - p.pad_gap_at_zero_m) / p.pad_lever_m, -1.0, 1.0)
+        return float(max(np.arcsin(s) - p.grip_squeeze_rad, self._limits[5, 0]))
 
     def _set(self, phase: str, seg: _Segment) -> None:
         self.phase, self._seg = phase, seg

@@ -52,6 +52,9 @@ class Davis346:
         dvs_rng, self._aps_rng = rng.spawn(2)
         self.dvs = DvsSimulator(config.dvs, h, w, config.bayer, thresholds, dvs_rng)
         self.exposure = ExposureIntegrator(config.aps, aps_shape, config.bayer)
+        # two float32 frame buffers, alternated: the integrator keeps a reference to the last one
+        self._frame_buffers = [np.empty((h, w, 3), np.float32) for _ in range(2)]
+        self._n_fed = 0
         self._t_last: int | None = None
 
     @property
@@ -92,13 +95,15 @@ class Davis346:
         events = []
         aps = []
         cfg = self.config
-        for frame, t, lx in zip(frames, times, luxes):
-            frame = np.ascontiguousarray(frame, dtype=np.float32)
+        for source, t, lx in zip(frames, times, luxes):
+            frame = self._frame_buffers[self._n_fed % 2]
+            np.copyto(frame, source, casting="same_kind")
+            self._n_fed += 1
             ev = self.dvs.step(frame, int(t), float(lx))
             if ev.size:
                 events.append(ev)
-            for start, end, lux_s in self.exposure.push(frame, int(t), float(lx)):
-                image = readout(lux_s, (end - start) * 1e-6, cfg.aps, self.fixed_pattern,
+            for start, end, at_end, at_start in self.exposure.push(frame, int(t), float(lx)):
+                image = readout(at_end, at_start, (end - start) * 1e-6, cfg.aps, self.fixed_pattern,
                                 self._aps_rng, cfg.bayer)
                 aps.append(ApsFrame(image, start, end))
             self._t_last = int(t)

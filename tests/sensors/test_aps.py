@@ -1,5 +1,7 @@
 """Physical properties of the APS frames: calibration, black clipping, noise, exposure blur."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -155,3 +157,21 @@ def test_sparse_renders_are_interpolated_linearly_inside_each_window():
     for f in reading.frames[1:]:
         mid = (f.t_start_us + f.t_end_us) / 2
         assert f.image.mean() == pytest.approx(ramp(mid) * scale, abs=0.6)
+
+
+def test_noise_still_lifts_pixels_near_the_black_level():
+    cfg = ApsConfig(fixed_pattern_noise=False)
+    black_e = cfg.black_level_dn / cfg.conversion_gain_dn_per_e
+    # a uniform scene whose mean sits exactly at the black level: the pixels that noise lifts
+    # 1.5 codes above it (0.26 codes of 8 bits per 10-bit code: 2 codes round to 1) read > 0
+    lux = black_e / (0.5 * cfg.exposure_s * cfg.electrons_per_lux_s)
+    image = camera(aps=cfg).feed(uniform_frame(0.5), 0, lux).frames[0].image
+    mean_e = black_e + cfg.dark_current_e_per_s * cfg.exposure_s
+    sigma_dn = np.sqrt(mean_e + cfg.read_noise_e**2) * cfg.conversion_gain_dn_per_e
+    z = (cfg.black_level_dn + 1.5 - mean_e * cfg.conversion_gain_dn_per_e) / sigma_dn
+    expected = 0.5 * math.erfc(z / math.sqrt(2))
+    assert (image > 0).mean() == pytest.approx(expected, abs=0.02)
+    # 8 sigma below it, every pixel is black
+    sigma = np.sqrt(black_e + cfg.read_noise_e**2)
+    lux_dark = (black_e - 8 * sigma) / (0.5 * cfg.exposure_s * cfg.electrons_per_lux_s)
+    assert camera(aps=cfg).feed(uniform_frame(0.5), 0, lux_dark).frames[0].image.max() == 0
