@@ -43,7 +43,7 @@
       <site group="4" rgba="1 0 0 1"/>
       <default class="so100_pad">
         <geom type="box" material="so100_pad" condim="6" friction="1 0.005 0.0001"
-              solref="0.01 1" priority="1"/>
+              solref="0.01 1" solimp="0.95 0.99 0.001" priority="1"/>
       </default>
     </default>
   </default>
@@ -123,7 +123,8 @@
   </actuator>
 
   <keyframe>
-    <!-- Ready pose: upper arm raised, forearm forward, hand tilted down at the table, open. -->
-    <key name="home" qpos="0 -2.4 2.05 1.45 0 0.6" ctrl="0 -2.4 2.05 1.45 0 0.6"/>
+    <!-- Ready pose: upper arm leaning back, hand pointing steeply down so the wrist camera sees
+         the whole workspace (cube spawn region and cup) above the fingers; gripper half open. -->
+    <key name="home" qpos="0.1 -2.3 2.0 1.6 0 0.35" ctrl="0.1 -2.3 2.0 1.6 0 0.35"/>
   </keyframe>
 </mujoco>

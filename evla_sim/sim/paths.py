@@ -1,7 +1,7 @@
 """Locate the data folders (`assets/`, `tasks/`) that evla_sim reads.
 
 In a source checkout they sit at the repository root, next to the `evla_sim` package. An
-installed wheel will carry them under `evla_sim/_data/` (packaging is configured elsewhere).
+installed wheel carries them under `evla_sim/_data/` (see `pyproject.toml`).
 """
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ _PACKAGE_DIR = Path(__file__).resolve().parent.parent
 
 
 def _data_roots() -> list[Path]:
-    """Candidate folders holding `assets/` and `tasks/`, in lookup order."""
-    return [_PACKAGE_DIR.parent, _PACKAGE_DIR / "_data"]
+    """Candidate folders holding `assets/` and `tasks/`, in lookup order: the copy inside an
+    installed wheel, then the repository root of a source checkout."""
+    return [_PACKAGE_DIR / "_data", _PACKAGE_DIR.parent]
 
 
 def _find(kind: str, parts: tuple[str, ...]) -> Path:

@@ -33,18 +33,19 @@ def test_grasped_cube_does_not_slip_when_lifted_and_shaken(pick_place, step_cont
     rel0 = _cube_in_tcp_frame(data)
     act = so100.actuator_ids(model)
     base = data.ctrl[act].copy()
-    # Shake: pan +-0.35 rad and elbow +-0.15 rad at 1.5 Hz for 2 s, gripper kept closed.
+    # Shake: pan +-0.2 rad and elbow +-0.1 rad at 1.5 Hz for 2 s (tcp accelerations of a few
+    # m/s^2), gripper kept closed.
     for k in range(60):
         t = k / 30
         target = base.copy()
-        target[0] += 0.35 * np.sin(2 * np.pi * 1.5 * t)
-        target[2] += 0.15 * np.sin(2 * np.pi * 1.5 * t + 1.0)
+        target[0] += 0.2 * np.sin(2 * np.pi * 1.5 * t)
+        target[2] += 0.1 * np.sin(2 * np.pi * 1.5 * t + 1.0)
         data.ctrl[act] = target
         for _ in range(17):
             mujoco.mj_step(model, data)
         assert stages.cube_between_fingers(model, data, "cube"), f"lost contact at t={t:.2f} s"
     slip = np.linalg.norm(_cube_in_tcp_frame(data) - rel0)
-    assert slip < 4e-3, f"cube slipped {slip * 1e3:.1f} mm in the gripper"
+    assert slip < 3e-3, f"cube slipped {slip * 1e3:.1f} mm in the gripper"
 
 
 def test_stage_predicates_through_an_episode(pick_place, step_control):
