@@ -1,0 +1,19 @@
+"""The EVLA/* Gymnasium envs. Every registration lives here, with string entry points, so
+importing this module imports neither MuJoCo nor any env code.
+
+    import gymnasium as gym
+    import evla_sim  # registers the ids
+    env = gym.make("EVLA/PickPlace-v0", lux=20)
+"""
+
+from gymnasium.envs.registration import register, registry
+
+CONTROL_HZ = 30
+
+ENVS = {
+    "EVLA/PickPlace-v0": ("evla_sim.envs.pick_place:PickPlaceEnv", 60.0),
+}
+
+for env_id, (entry_point, time_limit_s) in ENVS.items():
+    if env_id not in registry:
+        register(id=env_id, entry_point=entry_point, max_episode_steps=round(time_limit_s * CONTROL_HZ))

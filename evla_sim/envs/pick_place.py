@@ -1,0 +1,120 @@
+"""EVLA/PickPlace-v0: pick up a cube and place it in a fixed cup."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from evla_sim.envs.tabletop import TabletopEnv
+from evla_sim.envs.task_spec import PickPlaceSpec
+from evla_sim.sim import scene, stages
+
+
+class PickPlaceEnv(TabletopEnv):
+    """## Description
+    The SO100 arm must pick up one cube (red, yellow or green, 2.25 cm, 15 g) from a spawn region
+    on the table and place it in a fixed cup, seeing the scene only through a wrist-mounted
+    simulated DAVIS346 (346x260, horizontal field of view 110 degrees) under a scene illuminance
+    of ``lux``. This is the paper's Pick-Place task (E-VLA, Sec. 5); the task spec is
+    ``tasks/pick_place.json``.
+
+    ## Action space
+    ``Box(6,)`` float32: absolute joint targets in LeRobot SO100 units, base to tip
+    (shoulder_pan, shoulder_lift, elbow_flex, wrist_flex, wrist_roll in degrees about the middle
+    of each joint's range; gripper 0 = closed .. 100 = open), applied at 30 Hz by position
+    servos. Targets outside the joint limits (the Box bounds) are clipped to them; NaN, inf or a
+    wrong shape raise ValueError.
+
+    ## Observation space
+    ``Dict``:
+    - ``image``: (260, 346, 3) uint8, the APS frame whose exposure (``exposure_s``) ends at this
+      step (RGB, demosaiced when ``bayer=True``);
+    - ``events``: the DVS events of this control step, a 1-D structured array of
+      ``evla_sim.events.EVENT_DTYPE`` (x, y: pixels; t: int64 microseconds since reset; p: +-1),
+      sorted by time (:class:`~evla_sim.envs.spaces.EventSpace`);
+    - ``state``: float32 (6,), the joint positions in the action's units (clipped to the limits).
+    The instruction is ``env.unwrapped.task``, e.g. "Pick up the red cube and place it in the cup."
+
+    ## Rewards and evaluation
+    ``evaluate()`` is the single source of the stages: ``picked`` (the cube is at least 2 cm above
+    the table while touching both finger pads) and ``placed`` (the cube rests inside the cup,
+    released: no part of the arm touches it; reaching it implies ``picked``). Partial credit
+    0.5 + 0.5; a reached stage stays reached. ``info["score"]`` is the credit so far,
+    ``info["is_success"]`` whether every stage was reached, ``info["stages"]`` the flags; the
+    reward is the credit gained at this step.
+
+    ## Starting state
+    The arm at its ``home`` pose (or, with ``random_arm_pose=True`` or
+    ``options={"random_arm_pose": True}``, a random collision-free pose near it: the paper's
+    recovery episodes), settled for 0.2 s. The cube at a uniformly random position and yaw in the
+    spawn region with a random colour, or, with ``options={"config": i}`` (i in 0..9), at fixed
+    evaluation configuration i of the task spec. The sensor's noise generator is a child of the
+    env's ``np_random``; reset restores the whole physics and sensor state.
+
+    ## Episode end
+    Terminated on success; truncated after 60 s (1800 steps, ``max_episode_steps``).
+
+    ## Arguments
+    ``lux`` (scene illuminance, default 200), ``exposure_s`` (APS exposure, 0.010; up to 1 s),
+    ``width``/``height`` (346/260: render and sensor size), ``bayer`` (True: the colour DAVIS346's
+    RGGB filter), ``aps_noise``/``dvs_noise`` (True), ``device_seed`` (346: threshold mismatch,
+    PRNU, DSNU), ``sensor_overrides`` ({"aps": {...}, "dvs": {...}} of ApsConfig/DvsConfig
+    fields), ``min_renders_per_step``/``max_renders_per_step``/``px_per_render`` (1/8/2.0: the
+    adaptive render rate), ``random_arm_pose`` (False), ``render_mode`` (None or "rgb_array").
+
+    ## Version history
+    - v0: initial release.
+    """
+
+    stage_scores = {"picked": 0.5, "placed": 0.5}
+
+    def __init__(self, **kwargs):
+        self.spec_data = PickPlaceSpec.load()
+        self.stage_scores = dict(self.spec_data.stage_scores)
+        super().__init__(**kwargs)
+        self._cube_geom = self.model.geom(f"{self.spec_data.cube_name}_geom").id
+
+    def _build_model(self) -> mujoco.MjModel:
+        s = self.spec_data
+        return scene.build_scene(
+            cubes=[scene.CubeSpec(s.cube_name, scene.color_rgba(s.colors[0]), s.cube_size_m, s.cube_mass_kg)],
+            cups=[scene.CupSpec(s.cup_name, xy_m=s.cup_xy_m, inner_radius_m=s.cup_inner_radius_m,
+                                height_m=s.cup_height_m)],
+            table_height_m=s.table_height_m,
+        )
+
+    def _sample_episode(self, rng: np.random.Generator, options: dict) -> dict:
+        s = self.spec_data
+        unknown = set(options) - {"config", "random_arm_pose"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: ['config', 'random_arm_pose']")
+        if options.get("config") is not None:
+            i = options["config"]
+            n = len(s.fixed_configurations)
+            if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < n:
+                raise ValueError(f"options['config'] must be an integer in 0..{n - 1}; got {i!r}")
+            c = s.fixed_configurations[int(i)]
+            return {"config": int(i), "cube_xy_m": list(c.cube_xy_m), "cube_yaw_rad": c.cube_yaw_rad, "color": c.color}
+        return {
+            "config": None,
+            "cube_xy_m": [float(rng.uniform(*s.spawn_x_m)), float(rng.uniform(*s.spawn_y_m))],
+            "cube_yaw_rad": float(rng.uniform(*s.spawn_yaw_rad)),
+            "color": str(s.colors[int(rng.integers(len(s.colors)))]),
+        }
+
+    def _apply_episode(self, episode: dict) -> None:
+        s = self.spec_data
+        self.model.geom_rgba[self._cube_geom] = scene.color_rgba(episode["color"])
+        z = s.table_height_m + s.cube_size_m / 2
+        scene.set_free_body_pose(self.model, self.data, s.cube_name,
+                                 np.array([*episode["cube_xy_m"], z]), episode["cube_yaw_rad"])
+        self.task = s.instruction.format(color=episode["color"])
+
+    def _reached_stages(self) -> dict[str, bool]:
+        s = self.spec_data
+        placed = stages.cube_in_cup(self.model, self.data, s.cube_name, s.cup_name)
+        picked = placed or (
+            stages.cube_lifted(self.data, s.cube_name, s.table_height_m, s.min_lift_m)
+            and stages.cube_between_fingers(self.model, self.data, s.cube_name)
+        )
+        return {"picked": picked, "placed": placed}

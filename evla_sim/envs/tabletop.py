@@ -1,0 +1,277 @@
+"""The base evla-sim env: SO100 arm, tabletop scene, wrist DAVIS346, scene illuminance.
+
+A task subclasses :class:`TabletopEnv` and provides the scene (:meth:`_build_model`), the
+initial-state sampler (:meth:`_sample_episode`, :meth:`_apply_episode`) and
+:meth:`evaluate`, the single source of stages, score and success.
+
+One control step (30 Hz): the action's joint targets are held for 17 physics steps of
+1/510 s (the servos are MuJoCo position actuators); the physics states are recorded; the wrist
+camera renders some of them (adaptive: see :class:`~evla_sim.sim.camera.RenderSchedule`); the
+DAVIS346 turns that one radiance stream into the step's events and the APS frame that ends at
+the step's time. Rendering reads the recorded states on its own `MjData`, so it never changes
+the physics.
+
+Time base: step k ends at t_k = round(k * 1e6 / 30) microseconds after the reset (integer
+microseconds for the sensor, float seconds elsewhere).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from evla_sim.envs.spaces import EventSpace
+from evla_sim.events.types import empty_events
+from evla_sim.sensors import ApsConfig, Davis346, Davis346Config, DvsConfig
+from evla_sim.sim import so100
+from evla_sim.sim.camera import RenderSchedule, WristCamera, rotation_angle_rad
+
+CONTROL_HZ = 30
+SUBSTEPS_PER_CONTROL = 17
+SETTLE_STEPS = 100
+"""Physics steps run at reset with the arm held at its initial pose (0.2 s)."""
+
+
+def sensor_config(
+    width: int,
+    height: int,
+    exposure_s: float,
+    bayer: bool,
+    aps_noise: bool,
+    dvs_noise: bool,
+    device_seed: int,
+    sensor_overrides: dict | None,
+) -> Davis346Config:
+    """The camera configuration from the env's plain kwargs.
+
+    ``sensor_overrides`` is a JSON-like dict ``{"aps": {...}, "dvs": {...}}`` of
+    :class:`~evla_sim.sensors.ApsConfig` / :class:`~evla_sim.sensors.DvsConfig` fields.
+    """
+    overrides = dict(sensor_overrides or {})
+    unknown = set(overrides) - {"aps", "dvs"}
+    if unknown:
+        raise ValueError(f"sensor_overrides keys must be 'aps' and/or 'dvs'; got {sorted(unknown)}")
+
+    def build(cls, base: dict, extra: dict):
+        fields = {f.name for f in dataclasses.fields(cls)}
+        bad = set(extra) - fields
+        if bad:
+            raise ValueError(f"unknown {cls.__name__} field(s) {sorted(bad)}; known: {sorted(fields)}")
+        return cls(**{**base, **extra})
+
+    aps = build(ApsConfig, {"exposure_s": exposure_s, "noise": aps_noise, "fixed_pattern_noise": aps_noise},
+                overrides.get("aps", {}))
+    dvs = build(DvsConfig, {"noise": dvs_noise}, overrides.get("dvs", {}))
+    return Davis346Config(width=width, height=height, bayer=bayer, aps=aps, dvs=dvs, device_seed=device_seed)
+
+
+class TabletopEnv(gym.Env):
+    """Base class of the EVLA/* envs; see the task classes for the published spec."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(
+        self,
+        lux: float = 200.0,
+        exposure_s: float = 0.010,
+        width: int = 346,
+        height: int = 260,
+        bayer: bool = True,
+        aps_noise: bool = True,
+        dvs_noise: bool = True,
+        device_seed: int = 346,
+        sensor_overrides: dict | None = None,
+        min_renders_per_step: int = 1,
+        max_renders_per_step: int = 8,
+        px_per_render: float = 2.0,
+        random_arm_pose: bool = False,
+        render_mode: str | None = None,
+    ):
+        if isinstance(lux, bool) or not isinstance(lux, (int, float)) or not math.isfinite(lux) or lux < 0:
+            raise ValueError(f"lux must be a finite number >= 0; got {lux!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}; got {render_mode!r}")
+        self.lux = float(lux)
+        self.render_mode = render_mode
+        self.random_arm_pose = bool(random_arm_pose)
+        self.sensor_config = sensor_config(width, height, exposure_s, bayer, aps_noise, dvs_noise,
+                                           device_seed, sensor_overrides)
+        self.schedule = RenderSchedule(min_renders_per_step, max_renders_per_step, px_per_render)
+
+        self.model = self._build_model()
+        self.model.opt.timestep = 1.0 / (CONTROL_HZ * SUBSTEPS_PER_CONTROL)
+        self.data = mujoco.MjData(self.model)
+        self._qadr = so100.joint_qpos_addresses(self.model)
+        self._act = so100.actuator_ids(self.model)
+        self._limits = so100.joint_limits(self.model)
+        self._free_bodies = [
+            self.model.jnt_bodyid[j] for j in range(self.model.njnt)
+            if self.model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
+        ]
+        self.camera = WristCamera(self.model, so100.WRIST_CAMERA, width, height)
+        self.sensor: Davis346 | None = None  # built at the first reset (it owns episode state)
+        self._qpos_trace = np.zeros((SUBSTEPS_PER_CONTROL, self.model.nq))
+
+        low = so100.radians_to_lerobot(self._limits[:, 0], self._limits)
+        high = so100.radians_to_lerobot(self._limits[:, 1], self._limits)
+        self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+        self.observation_space = gym.spaces.Dict({
+            "image": gym.spaces.Box(0, 255, (height, width, 3), np.uint8),
+            "events": EventSpace(width, height),
+            "state": gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32),
+        })
+        self.task = ""
+        self._step = 0
+        self._image: np.ndarray | None = None
+        self._stages: dict[str, bool] = {}
+
+    # --- task hooks ------------------------------------------------------------------------
+    def _build_model(self) -> mujoco.MjModel:
+        raise NotImplementedError
+
+    def _sample_episode(self, rng: np.random.Generator, options: dict) -> dict:
+        """A JSON-like description of the episode's initial state (objects, colours, ...)."""
+        raise NotImplementedError
+
+    def _apply_episode(self, episode: dict) -> None:
+        """Write the episode's initial object state into ``self.data`` (after the home reset)."""
+        raise NotImplementedError
+
+    def _reached_stages(self) -> dict[str, bool]:
+        """Which stages the current physics state satisfies (before making them sticky)."""
+        raise NotImplementedError
+
+    stage_scores: dict[str, float] = {}
+
+    def evaluate(self) -> dict[str, Any]:
+        """Stages (a stage once reached stays reached), partial-credit score, success."""
+        now = self._reached_stages()
+        for name, reached in now.items():
+            self._stages[name] = self._stages.get(name, False) or bool(reached)
+        stages = dict(self._stages)
+        score = float(sum(self.stage_scores[name] for name, done in stages.items() if done))
+        return {"stages": stages, "score": score, "is_success": bool(all(stages.values()))}
+
+    # --- gymnasium API ---------------------------------------------------------------------
+    @property
+    def time_us(self) -> int:
+        """Sensor time of the current step: microseconds since the reset."""
+        return round(self._step * 1e6 / CONTROL_HZ)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        episode = self._sample_episode(self.np_random, options)
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key(so100.HOME_KEY).id)
+        self._apply_episode(episode)
+        random_pose = options.get("random_arm_pose", self.random_arm_pose)
+        if random_pose:
+            from evla_sim.sim.poses import sample_arm_pose
+
+            q = sample_arm_pose(self.model, self.np_random)
+            self.data.qpos[self._qadr] = q
+            self.data.ctrl[self._act] = q
+        episode["arm_qpos_rad"] = self.data.qpos[self._qadr].tolist()
+        mujoco.mj_forward(self.model, self.data)
+        for _ in range(SETTLE_STEPS):
+            mujoco.mj_step(self.model, self.data)
+        self.episode = episode
+        self._step = 0
+        self._stages = {name: False for name in self.stage_scores}
+
+        sensor_rng = self.np_random.spawn(1)[0]
+        if self.sensor is None:
+            self.sensor = Davis346(self.sensor_config, sensor_rng)
+        else:
+            self.sensor.reset(sensor_rng)
+        qpos = self.data.qpos.copy()
+        self._cam_pose = self.camera.pose(qpos)
+        self._body_pos = self.data.xpos[self._free_bodies].copy()
+        self._last_render = self.camera.render_uint8(qpos)
+        reading = self.sensor.feed(self._last_render.astype(np.float32) / 255.0, 0, self.lux)
+        self._image = reading.frames[-1].image
+        result = self.evaluate()
+        obs = self._observation(empty_events())
+        return obs, self._info(result, renders=1, n_events=0)
+
+    def step(self, action):
+        action = self._check_action(action)
+        self.data.ctrl[self._act] = so100.lerobot_to_radians(action.astype(np.float64), self._limits)
+        score_before = sum(self.stage_scores[n] for n, done in self._stages.items() if done)
+        for i in range(SUBSTEPS_PER_CONTROL):
+            mujoco.mj_step(self.model, self.data)
+            self._qpos_trace[i] = self.data.qpos
+        t_prev, self._step = self.time_us, self._step + 1
+        events, renders = self._sense(t_prev, self.time_us)
+        result = self.evaluate()
+        reward = result["score"] - score_before
+        obs = self._observation(events)
+        return obs, reward, result["is_success"], False, self._info(result, renders, events.size)
+
+    def render(self):
+        """The last wrist-camera render as (H, W, 3) uint8, before the sensor (for videos)."""
+        if self.render_mode == "rgb_array":
+            return None if self._image is None else self._last_render.copy()
+        return None
+
+    def close(self):
+        self.camera.close()
+        super().close()
+
+    # --- internals -------------------------------------------------------------------------
+    def _check_action(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (6,):
+            raise ValueError(f"action must have shape (6,) (joint targets in LeRobot SO100 units); got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite; got {a.tolist()}")
+        # documented: targets beyond the joint limits are clipped to them
+        return np.clip(a, self.action_space.low, self.action_space.high)
+
+    def _motion_px(self, qpos: np.ndarray) -> float:
+        """Image motion over the step (pixels at the reference depth): camera rotation and
+        translation plus the largest free-body displacement."""
+        pos, mat = self.camera.pose(qpos)
+        prev_pos, prev_mat = self._cam_pose
+        self._cam_pose = (pos, mat)
+        body_pos = self.data.xpos[self._free_bodies]
+        moved = float(np.max(np.linalg.norm(body_pos - self._body_pos, axis=1))) if len(self._free_bodies) else 0.0
+        self._body_pos = body_pos.copy()
+        depth = self.schedule.depth_ref_m
+        shift = rotation_angle_rad(prev_mat, mat) + (np.linalg.norm(pos - prev_pos) + moved) / depth
+        return self.camera.focal_px * shift
+
+    def _sense(self, t_prev: int, t_now: int) -> tuple[np.ndarray, int]:
+        n = self.schedule.renders(self._motion_px(self.data.qpos))
+        substep = [round((i + 1) * SUBSTEPS_PER_CONTROL / n) for i in range(n)]
+        events = []
+        for s in substep:
+            t = t_prev + round((t_now - t_prev) * s / SUBSTEPS_PER_CONTROL)
+            self._last_render = self.camera.render_uint8(self._qpos_trace[s - 1])
+            reading = self.sensor.feed(self._last_render.astype(np.float32) * np.float32(1 / 255), t, self.lux)
+            if reading.events.size:
+                events.append(reading.events)
+            if reading.frames:
+                self._image = reading.frames[-1].image
+        return (np.concatenate(events) if events else empty_events()), n
+
+    def _observation(self, events: np.ndarray) -> dict:
+        state = so100.radians_to_lerobot(self.data.qpos[self._qadr], self._limits).astype(np.float32)
+        low, high = self.observation_space["state"].low, self.observation_space["state"].high
+        return {"image": self._image.copy(), "events": events, "state": np.clip(state, low, high)}
+
+    def _info(self, result: dict, renders: int, n_events: int) -> dict:
+        return {
+            "is_success": result["is_success"],
+            "score": result["score"],
+            "stages": result["stages"],
+            "t_us": self.time_us,
+            "renders": renders,
+            "n_events": n_events,
+            "lux": self.lux,
+        }
