@@ -10,6 +10,25 @@ import numpy as np
 from evla_sim.events.types import EVENT_DTYPE
 
 
+class EventArray(np.ndarray):
+    """The events of an observation: a plain structured array of ``EVENT_DTYPE`` (a view, no
+    copy), except that ``np.isclose``/``np.allclose`` compare it event by event (x, y, p exactly,
+    t within ``atol`` microseconds). Numpy has no closeness for structured dtypes, and
+    Gymnasium's env checker compares observations with ``np.allclose``."""
+
+    def __array_function__(self, func, types, args, kwargs):
+        if func is np.isclose or func is np.allclose:
+            a, b = (np.asarray(v).view(np.ndarray) for v in args[:2])
+            atol = float(kwargs.get("atol", 0.0))
+            if a.dtype != EVENT_DTYPE or b.dtype != EVENT_DTYPE:
+                return NotImplemented
+            if a.shape != b.shape:
+                return False if func is np.allclose else np.zeros(0, bool)
+            close = (a["x"] == b["x"]) & (a["y"] == b["y"]) & (a["p"] == b["p"]) & (np.abs(a["t"] - b["t"]) <= atol)
+            return bool(close.all()) if func is np.allclose else close
+        return super().__array_function__(func, types, args, kwargs)
+
+
 class EventSpace(gym.Space):
     """Any number of events of :data:`~evla_sim.events.EVENT_DTYPE` on a width x height sensor,
     sorted by time (``t`` in microseconds).

@@ -25,7 +25,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from evla_sim.envs.spaces import EventSpace
+from evla_sim.envs.spaces import EventArray, EventSpace
 from evla_sim.events.types import empty_events
 from evla_sim.sensors import ApsConfig, Davis346, Davis346Config, DvsConfig
 from evla_sim.sim import so100
@@ -177,9 +177,7 @@ class TabletopEnv(gym.Env):
             self.data.qpos[self._qadr] = q
             self.data.ctrl[self._act] = q
         episode["arm_qpos_rad"] = self.data.qpos[self._qadr].tolist()
-        mujoco.mj_forward(self.model, self.data)
-        for _ in range(SETTLE_STEPS):
-            mujoco.mj_step(self.model, self.data)
+        self._settle()
         self.episode = episode
         self._step = 0
         self._stages = {name: False for name in self.stage_scores}
@@ -224,6 +222,24 @@ class TabletopEnv(gym.Env):
         super().close()
 
     # --- internals -------------------------------------------------------------------------
+    def _settle(self) -> None:
+        """Bring the arm to rest under its servo targets (``ctrl``) before the episode starts.
+
+        The pose is first moved to the servos' static equilibrium (target minus the gravity sag
+        ``qfrc_bias / kp``), then the physics runs for ``SETTLE_STEPS`` with the targets held.
+        Without the first part the arm creeps towards that equilibrium for seconds (MuJoCo's
+        frictionloss is a soft constraint), and a still camera would still see events.
+        """
+        dofs = so100.joint_dof_addresses(self.model)
+        kp = self.model.actuator_gainprm[self._act, 0]
+        for _ in range(4):
+            mujoco.mj_forward(self.model, self.data)
+            self.data.qpos[self._qadr] = self.data.ctrl[self._act] - self.data.qfrc_bias[dofs] / kp
+        self.data.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        for _ in range(SETTLE_STEPS):
+            mujoco.mj_step(self.model, self.data)
+
     def _check_action(self, action) -> np.ndarray:
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (6,):
@@ -263,7 +279,11 @@ class TabletopEnv(gym.Env):
     def _observation(self, events: np.ndarray) -> dict:
         state = so100.radians_to_lerobot(self.data.qpos[self._qadr], self._limits).astype(np.float32)
         low, high = self.observation_space["state"].low, self.observation_space["state"].high
-        return {"image": self._image.copy(), "events": events, "state": np.clip(state, low, high)}
+        return {
+            "image": self._image.copy(),
+            "events": events.view(EventArray),
+            "state": np.clip(state, low, high),
+        }
 
     def _info(self, result: dict, renders: int, n_events: int) -> dict:
         return {
