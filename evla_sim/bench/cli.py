@@ -36,7 +36,7 @@ def _write_json_atomic(path: Path, payload: dict) -> None:
 def _sensors(args: argparse.Namespace) -> int:
     from evla_sim.bench.sensor_bench import SensorBenchConfig, format_table, run
 
-    cfg = SensorBenchConfig(duration_s=0.2, speed_repeats=20) if args.quick else SensorBenchConfig()
+    cfg = SensorBenchConfig(duration_s=0.3, speed_repeats=20) if args.quick else SensorBenchConfig()
     result = run(cfg, progress=not args.no_progress)
     print(format_table(result))
     if args.json:

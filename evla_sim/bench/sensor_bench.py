@@ -1,14 +1,16 @@
 """``evla-bench sensors``: calibration, event rates and speed of the simulated DAVIS346.
 
-A synthetic mid-grey texture slides across the 346x260 sensor (rendered at 240 Hz) at each lux
-level. Reported per lux:
+A synthetic mid-grey texture slides across the 346x260 sensor at each lux level, slowly enough
+(3 px/s, rendered at 125 Hz for 1 s) that its signal event rate (~1e5 events/s) resembles the
+wrist camera's during the scripted Pick-Place expert. Reported per lux:
 
 - ``aps``: mean grey level (0-255), fraction of pixels below 20 and equal to 0 of the frames
   (10 ms exposure, 30 FPS);
 - ``dvs``: signal event rate (moving scene, noise off) and noise event rate (the same scene held
   still, noise on), events per second over the whole sensor.
 
-``speed`` (one thread, medians over repeats): the DVS per frame pair (noise on, 20 lux), the APS
+``speed`` (one thread, medians over repeats; the texture moving at 45 px/s rendered at 240 Hz,
+about 7k events per frame pair): the DVS per frame pair (noise on, 20 lux), the APS
 per frame (exposure integration + readout; at 200 lux, where every pixel draws noise, and at
 20 lux, where black-clipped pixels skip it), the count representation of a 2000-event
 recent-count window, each with the naive numpy reference of :mod:`evla_sim.bench.naive_sensor`
@@ -40,7 +42,9 @@ class SensorBenchConfig:
     """What ``evla-bench sensors`` runs: lux levels, stream length, speed repeats, scene."""
 
     lux_levels: tuple[float, ...] = LUX_LEVELS
-    duration_s: float = 0.5
+    duration_s: float = 1.0
+    calibration_render_rate_hz: float = 125.0
+    calibration_velocity_px_per_s: tuple[float, float] = (3.0, 1.0)
     render_rate_hz: float = 240.0
     speed_repeats: int = 60
     velocity_px_per_s: tuple[float, float] = (45.0, 15.0)
@@ -49,7 +53,7 @@ class SensorBenchConfig:
     def __post_init__(self):
         if not self.lux_levels or any(not (np.isfinite(lx) and lx >= 0) for lx in self.lux_levels):
             raise ValueError(f"lux_levels must be non-empty, finite and >= 0; got {self.lux_levels!r}")
-        for name in ("duration_s", "render_rate_hz"):
+        for name in ("duration_s", "render_rate_hz", "calibration_render_rate_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0; got {getattr(self, name)!r}")
         if self.speed_repeats < 3:
@@ -65,8 +69,8 @@ def _median_ms(samples: list[float]) -> float:
 
 
 def calibration_rows(cfg: SensorBenchConfig, progress: bool = True) -> tuple[list[dict], list[dict]]:
-    t = _times_us(cfg.duration_s, cfg.render_rate_hz)
-    moving = MovingTexture(velocity_px_per_s=cfg.velocity_px_per_s, seed=cfg.seed).frames(t)
+    t = _times_us(cfg.duration_s, cfg.calibration_render_rate_hz)
+    moving = MovingTexture(velocity_px_per_s=cfg.calibration_velocity_px_per_s, seed=cfg.seed).frames(t)
     still = np.repeat(moving[:1], t.size, axis=0)
     aps_rows, dvs_rows = [], []
     for lux in tqdm(cfg.lux_levels, desc="lux levels", disable=not progress):
@@ -214,7 +218,8 @@ def run(cfg: SensorBenchConfig, progress: bool = True) -> dict:
 
 def format_table(result: dict) -> str:
     """The human-readable summary printed by ``evla-bench sensors``."""
-    lines = ["DAVIS346 model, 346x260, 10 ms exposure, synthetic mid-grey scene", ""]
+    v = result["config"]["calibration_velocity_px_per_s"]
+    lines = [f"DAVIS346 model, 346x260, 10 ms exposure, synthetic mid-grey texture moving at {v[0]:g}, {v[1]:g} px/s", ""]
     lines.append(f"{'lux':>6} {'mean/255':>9} {'<20':>7} {'==0':>7} {'signal ev/s':>12} {'noise ev/s':>11} {'noise/signal':>13}")
     for a, d in zip(result["aps"], result["dvs"]):
         lines.append(

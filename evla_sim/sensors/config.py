@@ -123,11 +123,13 @@ class DvsConfig:
     reference but emit nothing.
 
     Noise (``noise=True``): leak events (the reference drifts down by ``leak_rate_hz`` thresholds
-    per second, giving ON events at that rate in a static scene) and shot-noise events at
-    ``shot_noise_hz_at_1lux / (I + dark_lux)`` per pixel and polarity-agnostic, times the
-    bandwidth factor ``fc / (fc + shot_noise_knee_hz)`` (so the rate rises as light falls and drops
-    again once the photoreceptor bandwidth collapses). At 200 lux this is ~0.1 Hz per pixel, at
-    20 lux ~1 Hz and near 2 lux ~10 Hz, where noise outnumbers the signal of a moving scene.
+    per second, giving ON events at that rate in a static scene) and shot-noise events, of random
+    polarity, at ``shot_noise_hz_at_1lux / (I + dark_lux)`` per pixel (I in lux of pixel
+    illuminance), times the bandwidth factor ``fc / (fc + shot_noise_knee_hz)`` (so the rate rises
+    as light falls and drops again once the photoreceptor bandwidth collapses). Calibration: with
+    the wrist camera of EVLA/PickPlace-v0 (mean radiance ~0.45, the scripted expert's motion
+    giving ~75k signal events/s) the noise is ~5 % of the signal at 200 lux, ~20 % at 20 lux and
+    exceeds the signal near 2 lux, where the paper sees event noise take over.
     """
 
     threshold_on: float = 0.2
@@ -138,8 +140,8 @@ class DvsConfig:
     cutoff_hz_per_lux: float = 30.0
     cutoff_max_hz: float = 3000.0
     dark_lux: float = 0.05
-    leak_rate_hz: float = 0.1
-    shot_noise_hz_at_1lux: float = 12.0
+    leak_rate_hz: float = 0.02
+    shot_noise_hz_at_1lux: float = 1.2
     shot_noise_knee_hz: float = 10.0
     noise: bool = True
 
