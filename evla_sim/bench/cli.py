@@ -2,11 +2,16 @@
 
 Usage::
 
-    evla-bench sensors                      # print the DAVIS346 calibration/speed table
-    evla-bench sensors --json out.json      # ... and write the full result with its context
+    evla-bench expert                       # scripted expert, 10 fixed Pick-Place configurations
+                                            # at 200, 75, 40 and 20 lux: the partial-credit table
+    evla-bench expert --seeds 50 --lux 200 20 --json out.json   # 50 random spawns instead
+    evla-bench env --json out.json          # env speed (pipeline vs rendering) and memory
+    evla-bench sensors --json out.json      # DAVIS346 calibration, event rates and speed
     evla-bench sensors --quick              # shorter streams and fewer repeats (CI)
 
-``sensors`` needs no MuJoCo rendering; it finishes in well under a minute on two cores.
+Every ``--json`` result records its context (commit, package versions, CPU, MUJOCO_GL).
+``sensors`` needs no rendering and finishes in well under a minute on two cores; ``expert``
+with the defaults takes a few minutes on two cores.
 """
 
 from __future__ import annotations
@@ -45,6 +50,64 @@ def _sensors(args: argparse.Namespace) -> int:
     return 0
 
 
+def _expert(args: argparse.Namespace) -> int:
+    from evla_sim.bench import expert_eval
+
+    configs = None if args.seeds else _parse_configs(args.configs)
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds)) if args.seeds else None
+    result = expert_eval.run(args.task, args.lux, configs=configs, seeds=seeds, workers=args.workers,
+                             progress=not args.no_progress)
+    what = f"{len(seeds)} random spawns" if seeds else f"{len(configs)} fixed configurations"
+    print(expert_eval.format_table(args.task, result["rows"], what))
+    print(f"\n{len(result['episodes'])} episodes in {result['wall_s']:.0f} s on {result['workers']} worker(s): "
+          f"{result['episodes_per_hour']:.0f} episodes/hour")
+    if args.json:
+        _write_json_atomic(Path(args.json), result)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _parse_configs(text: str) -> list[int]:
+    if text == "all":
+        return list(range(10))
+    try:
+        return [int(v) for v in text.split(",")]
+    except ValueError:
+        raise SystemExit(f"evla-bench: error: --configs must be 'all' or comma-separated integers; got {text!r}")
+
+
+def _env(args: argparse.Namespace) -> int:
+    from evla_sim.bench import env_bench
+
+    result = env_bench.run(env_bench.EnvBenchConfig(lux=args.lux, steps=args.steps), progress=not args.no_progress)
+    print(env_bench.format_table(result))
+    if args.json:
+        _write_json_atomic(Path(args.json), result)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _check_task(value: str) -> str:
+    import gymnasium as gym
+
+    import evla_sim  # noqa: F401
+
+    known = sorted(i for i in gym.registry if i.startswith("EVLA/"))
+    if value not in known:
+        raise argparse.ArgumentTypeError(f"unknown task {value!r}; known: {', '.join(known)}")
+    return value
+
+
+def _lux(value: str) -> float:
+    try:
+        lux = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"lux must be a number; got {value!r}") from None
+    if not (lux >= 0 and lux < float("inf")):
+        raise argparse.ArgumentTypeError(f"lux must be finite and >= 0; got {value!r}")
+    return lux
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="evla-bench", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -53,12 +116,32 @@ def build_parser() -> argparse.ArgumentParser:
     sensors.add_argument("--quick", action="store_true", help="shorter streams, fewer repeats")
     sensors.add_argument("--no-progress", action="store_true", help="no progress bar")
     sensors.set_defaults(func=_sensors)
+
+    expert = sub.add_parser("expert", help="scripted expert through the full env: partial-credit table")
+    expert.add_argument("--task", type=_check_task, default="EVLA/PickPlace-v0")
+    expert.add_argument("--lux", type=_lux, nargs="+", default=[200.0, 75.0, 40.0, 20.0])
+    expert.add_argument("--configs", default="all", help="fixed configurations: 'all' or e.g. 0,3,7")
+    expert.add_argument("--seeds", type=int, default=0, help="run N random spawns instead of the fixed configurations")
+    expert.add_argument("--first-seed", type=int, default=0)
+    expert.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    expert.add_argument("--json", metavar="FILE")
+    expert.add_argument("--no-progress", action="store_true")
+    expert.set_defaults(func=_expert)
+
+    env = sub.add_parser("env", help="env speed (full pipeline vs rendering alone) and memory")
+    env.add_argument("--lux", type=_lux, default=20.0)
+    env.add_argument("--steps", type=int, default=1000)
+    env.add_argument("--json", metavar="FILE")
+    env.add_argument("--no-progress", action="store_true")
+    env.set_defaults(func=_env)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    # headless rendering on the CPU unless the user chose a backend; set before mujoco loads
+    os.environ.setdefault("MUJOCO_GL", "egl")
     args = build_parser().parse_args(argv)
-    if args.command == "sensors" and args.json:
+    if getattr(args, "json", None):
         target = Path(args.json)
         if target.is_dir():
             print(f"evla-bench: error: --json {args.json!r} is a directory; give a file path", file=sys.stderr)

@@ -191,7 +191,7 @@ class TabletopEnv(gym.Env):
         self._cam_pose = self.camera.pose(qpos)
         self._body_pos = self.data.xpos[self._free_bodies].copy()
         self._last_render = self.camera.render_uint8(qpos)
-        reading = self.sensor.feed(self._last_render.astype(np.float32) / 255.0, 0, self.lux)
+        reading = self.sensor.feed(self._last_render, 0, self.lux)
         self._image = reading.frames[-1].image
         result = self.evaluate()
         obs = self._observation(empty_events())
@@ -269,7 +269,7 @@ class TabletopEnv(gym.Env):
         for s in substep:
             t = t_prev + round((t_now - t_prev) * s / SUBSTEPS_PER_CONTROL)
             self._last_render = self.camera.render_uint8(self._qpos_trace[s - 1])
-            reading = self.sensor.feed(self._last_render.astype(np.float32) * np.float32(1 / 255), t, self.lux)
+            reading = self.sensor.feed(self._last_render, t, self.lux)  # uint8: radiance = value / 255
             if reading.events.size:
                 events.append(reading.events)
             if reading.frames:

@@ -7,6 +7,8 @@ The colour DAVIS346 tile (FACTS): R at (even x, even y), G at (odd x, even y) an
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -15,11 +17,24 @@ _KERNEL_RB = np.array([[1, 2, 1], [2, 4, 2], [1, 2, 1]], dtype=np.float32) / 4.0
 _KERNEL_G = np.array([[0, 1, 0], [1, 4, 1], [0, 1, 0]], dtype=np.float32) / 4.0
 
 
+@functools.lru_cache(maxsize=8)
 def bayer_channel_map(height: int, width: int) -> np.ndarray:
-    """(height, width) uint8 array: the colour channel (0 R, 1 G, 2 B) each pixel samples."""
+    """(height, width) uint8 array (read-only, cached): the colour channel (0 R, 1 G, 2 B) each
+    pixel samples."""
     y = np.arange(height)[:, None] % 2
     x = np.arange(width)[None, :] % 2
-    return (x + y).astype(np.uint8)  # (0,0)->0 R, (1,0)/(0,1)->1 G, (1,1)->2 B
+    channel = (x + y).astype(np.uint8)  # (0,0)->0 R, (1,0)/(0,1)->1 G, (1,1)->2 B
+    channel.flags.writeable = False
+    return channel
+
+
+@functools.lru_cache(maxsize=8)
+def _channel_masks(height: int, width: int) -> tuple[np.ndarray, ...]:
+    channel = bayer_channel_map(height, width)
+    masks = tuple((channel == c).astype(np.float32) for c in range(3))
+    for m in masks:
+        m.flags.writeable = False
+    return masks
 
 
 def mosaic(rgb: np.ndarray) -> np.ndarray:
@@ -42,9 +57,9 @@ def demosaic(raw: np.ndarray) -> np.ndarray:
         raise ValueError(f"demosaic expects an (H, W) mosaic; got shape {raw.shape}")
     h, w = raw.shape
     plane = raw.astype(np.float32, copy=False)
-    channel = bayer_channel_map(h, w)
     out = np.empty((h, w, 3), dtype=np.float32)
-    for c, kernel in ((0, _KERNEL_RB), (1, _KERNEL_G), (2, _KERNEL_RB)):
-        masked = np.where(channel == c, plane, np.float32(0.0))
+    masked = np.empty((h, w), dtype=np.float32)
+    for c, (kernel, mask) in enumerate(zip((_KERNEL_RB, _KERNEL_G, _KERNEL_RB), _channel_masks(h, w))):
+        np.multiply(plane, mask, out=masked)
         out[:, :, c] = cv2.filter2D(masked, -1, kernel, borderType=cv2.BORDER_REFLECT_101)
     return out

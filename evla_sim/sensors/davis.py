@@ -52,8 +52,12 @@ class Davis346:
         dvs_rng, self._aps_rng = rng.spawn(2)
         self.dvs = DvsSimulator(config.dvs, h, w, config.bayer, thresholds, dvs_rng)
         self.exposure = ExposureIntegrator(config.aps, aps_shape, config.bayer)
-        # two float32 frame buffers, alternated: the integrator keeps a reference to the last one
-        self._frame_buffers = [np.empty((h, w, 3), np.float32) for _ in range(2)]
+        # two frame buffers per input kind (float32, uint8), alternated: the exposure integrator
+        # keeps a reference to the last frame
+        self._frame_buffers = {
+            kind: [np.empty((h, w, 3), dtype) for _ in range(2)]
+            for kind, dtype in (("f", np.float32), ("u", np.uint8))
+        }
         self._n_fed = 0
         self._t_last: int | None = None
 
@@ -84,7 +88,9 @@ class Davis346:
         """Feed radiance frames taken at times ``t_us`` (microseconds) under ``lux``.
 
         Args:
-            radiance: (H, W, 3) or (N, H, W, 3) float32/float64 relative radiance, finite, >= 0.
+            radiance: (H, W, 3) or (N, H, W, 3) relative radiance: float32/float64 (finite,
+                >= 0), or uint8 meaning value / 255 (a renderer's 8-bit linear output; no
+                conversion pass, no NaN possible).
             t_us: one integer timestamp or N of them, strictly increasing and after the last
                 frame fed.
             lux: scene illuminance, a number >= 0 or one per frame.
@@ -95,14 +101,16 @@ class Davis346:
         events = []
         aps = []
         cfg = self.config
+        kind = frames.dtype.kind
+        scale = 1.0 / 255.0 if kind == "u" else 1.0  # folded into lux: both outputs are linear in it
         for source, t, lx in zip(frames, times, luxes):
-            frame = self._frame_buffers[self._n_fed % 2]
+            frame = self._frame_buffers[kind][self._n_fed % 2]
             np.copyto(frame, source, casting="same_kind")
             self._n_fed += 1
-            ev = self.dvs.step(frame, int(t), float(lx))
+            ev = self.dvs.step(frame, int(t), float(lx) * scale)
             if ev.size:
                 events.append(ev)
-            for start, end, at_end, at_start in self.exposure.push(frame, int(t), float(lx)):
+            for start, end, at_end, at_start in self.exposure.push(frame, int(t), float(lx) * scale):
                 image = readout(at_end, at_start, (end - start) * 1e-6, cfg.aps, self.fixed_pattern,
                                 self._aps_rng, cfg.bayer)
                 aps.append(ApsFrame(image, start, end))
@@ -114,8 +122,10 @@ class Davis346:
         cfg = self.config
         if not isinstance(radiance, np.ndarray):
             raise ValueError(f"radiance must be a numpy array; got {type(radiance).__name__}")
-        if radiance.dtype.kind != "f":
-            raise ValueError(f"radiance must be float32 or float64 relative radiance; got dtype {radiance.dtype}")
+        if radiance.dtype.kind != "f" and radiance.dtype != np.uint8:
+            raise ValueError(
+                f"radiance must be float32/float64 relative radiance or uint8 (value / 255); got dtype {radiance.dtype}"
+            )
         single = radiance.ndim == 3
         frames = radiance[None] if single else radiance
         if frames.ndim != 4 or frames.shape[1:] != (cfg.height, cfg.width, 3):
@@ -146,6 +156,8 @@ class Davis346:
         bad = np.flatnonzero(~np.isfinite(luxes) | (luxes < 0))
         if bad.size:
             raise ValueError(f"lux must be finite and >= 0; got {luxes[bad[0]]!r}")
+        if frames.dtype == np.uint8:
+            return frames, times, luxes
         lo, hi = float(frames.min()), float(frames.max())
         if not (lo >= 0.0 and hi < np.inf):  # NaN fails both comparisons
             bad = ~np.isfinite(frames) | (frames < 0)

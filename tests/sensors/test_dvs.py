@@ -172,3 +172,13 @@ def test_bayer_pixels_see_their_own_colour_channel():
     events = cam.feed(frames, t, 200).events
     assert events.size > 0
     assert np.all(events["x"] % 2 == 0) and np.all(events["y"] % 2 == 0)
+
+
+def test_uint8_radiance_means_value_over_255():
+    t = np.arange(0, 60_000, 4_000)
+    as_uint8 = np.rint(SCENE.frames(t) * 255).astype(np.uint8)
+    a = camera(seed=2).feed(as_uint8, t, 50)
+    b = camera(seed=2).feed(as_uint8.astype(np.float32) / 255, t, 50)
+    assert abs(a.events.size - b.events.size) <= 1e-3 * b.events.size
+    for fa, fb in zip(a.frames, b.frames):
+        assert np.abs(fa.image.astype(int) - fb.image).max() <= 1

@@ -57,7 +57,7 @@ def test_non_integer_timestamps_are_rejected():
     [
         (np.zeros((H, W), np.float32), r"shape \(260, 346, 3\).*got \(260, 346\)"),
         (np.zeros((H, W + 1, 3), np.float32), r"got \(260, 347, 3\)"),
-        (np.zeros((H, W, 3), np.uint8), "dtype uint8"),
+        (np.zeros((H, W, 3), np.int32), "dtype int32"),
         ([[0.5]], "numpy array; got list"),
     ],
 )
