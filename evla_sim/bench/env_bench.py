@@ -4,7 +4,8 @@ A 1000-step episode (33 s) of the arm sweeping smoothly through the workspace (s
 elbow and wrist sinusoids at 0.15-0.4 Hz) is stepped through the full env: physics, adaptive
 rendering, DAVIS346 (APS + DVS with noise), observation. Then the same renders are replayed from
 the recorded physics states with the renderer alone: the floor. Reported: control steps per
-second of both, their ratio (target <= 1.25), renders per step, and the process's resident
+second of both (measured in alternating blocks of 50 steps), their ratio (target <= 1.25),
+renders per step, and the process's resident
 memory at steps 100, 500 and 1000 (it must not grow with episode length).
 """
 
@@ -62,26 +63,32 @@ def run(cfg: EnvBenchConfig, progress: bool = True) -> dict:
     env = gym.make(cfg.env_id, lux=cfg.lux).unwrapped  # no wrappers: the pipeline itself
     obs, _ = env.reset(seed=cfg.seed, options={"config": 0})
     home = so100.radians_to_lerobot(env.data.ctrl[env._act], env._limits)
-    traces, renders, rss = [], [], {}
-    step_s = []
-    for k in tqdm(range(cfg.steps), desc="pipeline steps", disable=not progress):
-        action = sweep_action(home, k / 30.0)
-        start = time.perf_counter()
-        obs, _, _, _, info = env.step(action)
-        step_s.append(time.perf_counter() - start)
-        renders.append(info["renders"])
-        n = info["renders"]
-        picks = [round((i + 1) * SUBSTEPS_PER_CONTROL / n) - 1 for i in range(n)]
-        traces.append(env._qpos_trace[picks].copy())
-        if k + 1 in (100, 500, 1000) or k + 1 == cfg.steps:
-            rss[str(k + 1)] = round(_rss_mb(), 1)
+    renders, rss = [], {}
+    step_s, render_s = [], []
     camera = env.camera
-    render_s = []
-    for states in tqdm(traces, desc="render-only replay", disable=not progress):
-        start = time.perf_counter()
-        for qpos in states:
-            camera.render_uint8(qpos)
-        render_s.append(time.perf_counter() - start)
+    bar = tqdm(total=cfg.steps, desc="pipeline steps", disable=not progress)
+    for block_start in range(0, cfg.steps, 50):
+        # alternate 50 pipeline steps with a render-only replay of the same renders, so that
+        # the machine's speed drifting (shared cores) affects both sides alike
+        traces = []
+        for k in range(block_start, min(block_start + 50, cfg.steps)):
+            action = sweep_action(home, k / 30.0)
+            start = time.perf_counter()
+            obs, _, _, _, info = env.step(action)
+            step_s.append(time.perf_counter() - start)
+            n = info["renders"]
+            renders.append(n)
+            picks = [round((i + 1) * SUBSTEPS_PER_CONTROL / n) - 1 for i in range(n)]
+            traces.append(env._qpos_trace[picks].copy())
+            if k + 1 in (100, 500, 1000) or k + 1 == cfg.steps:
+                rss[str(k + 1)] = round(_rss_mb(), 1)
+            bar.update()
+        for states in traces:
+            start = time.perf_counter()
+            for qpos in states:
+                camera.render_uint8(qpos)
+            render_s.append(time.perf_counter() - start)
+    bar.close()
     env.close()
     pipeline_total, render_total = float(np.sum(step_s)), float(np.sum(render_s))
     return {

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
@@ -115,6 +116,7 @@ class TabletopEnv(gym.Env):
         ]
         self.camera = WristCamera(self.model, so100.WRIST_CAMERA, width, height)
         self.sensor: Davis346 | None = None  # built at the first reset (it owns episode state)
+        self._sensor_thread: ThreadPoolExecutor | None = None  # created at the first step
         self._qpos_trace = np.zeros((SUBSTEPS_PER_CONTROL, self.model.nq))
 
         low = so100.radians_to_lerobot(self._limits[:, 0], self._limits)
@@ -218,6 +220,9 @@ class TabletopEnv(gym.Env):
         return None
 
     def close(self):
+        if self._sensor_thread is not None:
+            self._sensor_thread.shutdown(wait=True)
+            self._sensor_thread = None
         self.camera.close()
         super().close()
 
@@ -263,13 +268,28 @@ class TabletopEnv(gym.Env):
         return self.camera.focal_px * shift
 
     def _sense(self, t_prev: int, t_now: int) -> tuple[np.ndarray, int]:
+        """Render the step's sub-frames and feed them to the sensor, in order.
+
+        The sensor works on a render in a helper thread while the next render is drawn
+        (MuJoCo's renderer releases the GIL), so on two cores its cost hides behind rendering.
+        Only that thread touches the sensor during the step, one render at a time, in time
+        order: the output is the same as feeding sequentially.
+        """
         n = self.schedule.renders(self._motion_px(self.data.qpos))
-        substep = [round((i + 1) * SUBSTEPS_PER_CONTROL / n) for i in range(n)]
-        events = []
-        for s in substep:
+        substeps = [round((i + 1) * SUBSTEPS_PER_CONTROL / n) for i in range(n)]
+        if self._sensor_thread is None:
+            self._sensor_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="evla-sensor")
+        pending = []
+        for s in substeps:
             t = t_prev + round((t_now - t_prev) * s / SUBSTEPS_PER_CONTROL)
-            self._last_render = self.camera.render_uint8(self._qpos_trace[s - 1])
-            reading = self.sensor.feed(self._last_render, t, self.lux)  # uint8: radiance = value / 255
+            image = self.camera.render_uint8(self._qpos_trace[s - 1])  # a new array
+            if pending:
+                pending[-1].result()  # keep the feeds strictly ordered
+            pending.append(self._sensor_thread.submit(self.sensor.feed, image, t, self.lux))  # uint8: value / 255
+        self._last_render = image
+        events = []
+        for future in pending:
+            reading = future.result()
             if reading.events.size:
                 events.append(reading.events)
             if reading.frames:
