@@ -5,6 +5,9 @@ Usage::
     evla-bench expert                       # scripted expert, 10 fixed Pick-Place configurations
                                             # at 200, 75, 40 and 20 lux: the partial-credit table
     evla-bench expert --seeds 50 --lux 200 20 --json out.json   # 50 random spawns instead
+    evla-bench run --preset lowlight --out runs/ll   # a sweep: tables, heatmap PNG, JSON, CSV
+    evla-bench run --preset lowlight --out runs/ll --resume   # finish a killed run
+    evla-bench run --executor ray --address auto     # the same sweep on a Ray cluster
     evla-bench env --json out.json          # env speed (pipeline vs rendering) and memory
     evla-bench sensors --json out.json      # DAVIS346 calibration, event rates and speed
     evla-bench sensors --quick              # shorter streams and fewer repeats (CI)
@@ -87,6 +90,31 @@ def _env(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    from evla_sim.bench.presets import get_preset
+    from evla_sim.bench.run_sweep import run_sweep
+    from evla_sim.bench.report import format_tables
+
+    try:
+        preset = get_preset(args.preset)
+        configs = None if args.configs == "all" else _parse_configs(args.configs)
+        env_kwargs = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
+        out = Path(args.out or f"evla-runs/{args.preset}")
+        result = run_sweep(preset, args.policy, out, tasks=args.task, configs=configs, seeds=args.seeds,
+                           random_spawns=args.random, env_kwargs=env_kwargs, executor=args.executor,
+                           workers=args.workers, address=args.address, retries=args.retries,
+                           resume=args.resume, progress=not args.no_progress)
+    except ValueError as err:
+        print(f"evla-bench: error: {err}", file=sys.stderr)
+        return 2
+    print(format_tables(result["tables"]))
+    rate = result["episodes_per_hour"]
+    print(f"\n{result['episodes']} episodes ({result['episodes_this_invocation']} run now"
+          + (f", {rate:.0f} episodes/hour on {args.executor}" if rate else "") + f"); {result['failed']} failed")
+    print(f"wrote {out}/results.json, results.csv, table.txt, heatmap.png")
+    return 0 if result["failed"] == 0 else 1
+
+
 def _check_task(value: str) -> str:
     import gymnasium as gym
 
@@ -127,6 +155,26 @@ def build_parser() -> argparse.ArgumentParser:
     expert.add_argument("--json", metavar="FILE")
     expert.add_argument("--no-progress", action="store_true")
     expert.set_defaults(func=_expert)
+
+    from evla_sim.bench.presets import PRESETS
+
+    run = sub.add_parser("run", help="a sweep of the paper's conditions: tables, heatmap, JSON/CSV results")
+    run.add_argument("--preset", default="main", help=f"one of: {', '.join(PRESETS)}")
+    run.add_argument("--policy", nargs="+", default=["scripted_expert"], help="policy recipes (policies/*.json)")
+    run.add_argument("--task", type=_check_task, nargs="+", default=None, help="default: the preset's tasks")
+    run.add_argument("--configs", default="all", help="fixed configurations: 'all' or e.g. 0,3,7")
+    run.add_argument("--seeds", type=int, nargs="+", default=[0], help="reset seeds per configuration")
+    run.add_argument("--random", type=int, default=0, metavar="N", help="N random spawns per cell instead")
+    run.add_argument("--executor", choices=["inprocess", "pool", "ray"], default="pool")
+    run.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    run.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT (default: start a local one)")
+    run.add_argument("--retries", type=int, default=1, help="retries of a failed episode before it is reported failed")
+    run.add_argument("--out", default=None, help="output folder (default evla-runs/PRESET)")
+    run.add_argument("--resume", action="store_true", help="finish the run recorded in --out")
+    run.add_argument("--width", type=int, default=None, help="render/sensor width (default 346)")
+    run.add_argument("--height", type=int, default=None, help="render/sensor height (default 260)")
+    run.add_argument("--no-progress", action="store_true")
+    run.set_defaults(func=_run)
 
     env = sub.add_parser("env", help="env speed (full pipeline vs rendering alone) and memory")
     env.add_argument("--lux", type=_lux, default=20.0)

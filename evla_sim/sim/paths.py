@@ -1,4 +1,4 @@
-"""Locate the data folders (`assets/`, `tasks/`) that evla_sim reads.
+"""Locate the data folders (`assets/`, `tasks/`, `policies/`) that evla_sim reads.
 
 In a source checkout they sit at the repository root, next to the `evla_sim` package. An
 installed wheel carries them under `evla_sim/_data/` (see `pyproject.toml`).
@@ -27,6 +27,11 @@ def _find(kind: str, parts: tuple[str, ...]) -> Path:
     raise FileNotFoundError(
         f"evla_sim data file {'/'.join((kind, *parts))!r} not found; looked in: {', '.join(tried)}"
     )
+
+
+def data_dir(kind: str) -> Path:
+    """The folder of one kind of data (`assets`, `tasks` or `policies`)."""
+    return _find(kind, ())
 
 
 def asset_path(*parts: str) -> Path:

@@ -1,0 +1,93 @@
+"""Named sweeps that mirror the paper's tables.
+
+A preset fixes the columns (conditions: lux and exposure) and the rows (policy variants: input
+settings such as the event window or representation, applied to every policy recipe given).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+REFERENCE_LUX_S = 200.0 * 0.010
+"""Brightness of the paper's well-lit condition (200 lux x 10 ms); the blur preset keeps it."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One table column: scene illuminance (lux) and APS exposure (s)."""
+
+    label: str
+    lux: float
+    exposure_s: float = 0.010
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One table row per policy recipe: ``overrides`` of the policy's input settings."""
+
+    label: str = ""
+    overrides: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    description: str
+    conditions: tuple[Condition, ...]
+    variants: tuple[Variant, ...] = (Variant(),)
+    tasks: tuple[str, ...] = ("EVLA/PickPlace-v0",)
+
+
+def _lux(*levels: float) -> tuple[Condition, ...]:
+    return tuple(Condition(f"{lx:g} lux", float(lx)) for lx in levels)
+
+
+def _blur(*exposures_ms: float) -> tuple[Condition, ...]:
+    return tuple(
+        Condition(f"{ms:g} ms", REFERENCE_LUX_S / (ms / 1000.0), ms / 1000.0) for ms in exposures_ms
+    )
+
+
+PRESETS: dict[str, Preset] = {
+    p.name: p
+    for p in (
+        Preset("main", "the main job: 200, 75, 40 and 20 lux", _lux(200, 75, 40, 20)),
+        Preset("lowlight", "paper Tab. 1: 75 .. 20 lux", _lux(75, 40, 35, 30, 25, 20)),
+        Preset("extreme", "paper Tab. S1: 15 .. 2 lux", _lux(15, 10, 8, 6, 4, 2)),
+        Preset(
+            "blur",
+            "paper Tab. 3: exposure 100-1000 ms, lux lowered to keep 200 lux x 10 ms of light",
+            _blur(100, 200, 300, 400, 500, 1000),
+            tasks=("EVLA/PickPlace-v0", "EVLA/Sorting-v0"),
+        ),
+        Preset(
+            "ood",
+            "paper Tab. 2: the training illuminance (200 lux) and unseen ones",
+            (Condition("200 lux (train)", 200.0),) + _lux(100, 75, 40, 30, 20),
+        ),
+        Preset(
+            "windows",
+            "paper Tab. 4: fixed-duration vs recent-count event windows",
+            _lux(75, 40, 35, 30, 25, 20),
+            variants=tuple(
+                [Variant(f"{ms} ms window", {"window": ["fixed_duration", ms * 1000]}) for ms in (5, 20, 40)]
+                + [Variant(f"{n} events", {"window": ["recent_count", n]}) for n in (500, 2000, 4000)]
+            ),
+        ),
+        Preset(
+            "representations",
+            "paper Tab. S4: event representations",
+            _lux(75, 40, 30, 20),
+            variants=tuple(
+                Variant(name.replace("_", " "), {"representation": name})
+                for name in ("voxel_grid", "time_surface", "polarity_sum", "count")
+            ),
+        ),
+    )
+}
+
+
+def get_preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
+    return PRESETS[name]

@@ -1,0 +1,80 @@
+"""``evla-bench run``: plan a sweep, execute it (resumably), write its tables and results."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from evla_sim.bench import report
+from evla_sim.bench.context import run_context
+from evla_sim.bench.presets import Preset
+from evla_sim.bench.sweep import Job, ResultsFile, execute, plan_jobs, write_atomic
+
+
+def run_sweep(preset: Preset, policies: list[str], out_dir: Path, *, tasks=None, configs=None, seeds=(0,),
+              random_spawns: int = 0, env_kwargs: dict | None = None, executor: str = "pool",
+              workers: int | None = None, address: str | None = None, retries: int = 1,
+              resume: bool = False, progress: bool = True) -> dict:
+    """Run (or finish) a sweep into ``out_dir``; returns the summary written to results.json."""
+    from evla_sim.policies import load_recipe
+
+    recipes = {name: load_recipe(name) for name in policies}  # unknown names fail before any work
+    jobs = plan_jobs(preset, policies, tasks, configs, seeds, random_spawns, env_kwargs)
+    out_dir = Path(out_dir)
+    results = ResultsFile(out_dir / "results.jsonl")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"--out {str(out_dir)!r} exists and is not a directory")
+    if results.path.exists() and not resume:
+        raise ValueError(f"{results.path} already exists: pass --resume to finish that run, or choose another --out")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plan_path = out_dir / "plan.json"
+    plan = {"preset": preset.name, "policies": policies, "jobs": [j.key for j in jobs]}
+    if resume and plan_path.exists():
+        previous = json.loads(plan_path.read_text())
+        if previous.get("jobs") != plan["jobs"]:
+            raise ValueError(f"{plan_path} describes a different sweep than this command; use another --out")
+    write_atomic(plan_path, json.dumps(plan, indent=1).encode())
+
+    done = results.load(repair=True)
+    unknown = set(done) - {j.key for j in jobs}
+    if unknown:
+        raise ValueError(f"{results.path} holds {len(unknown)} job(s) not in this sweep, e.g. {sorted(unknown)[0]!r}")
+    todo = [j for j in jobs if j.key not in done]
+    bar = tqdm(total=len(jobs), initial=len(done), desc=f"{preset.name} episodes", unit="ep", disable=not progress)
+    start = time.perf_counter()
+
+    def on_result(record: dict) -> None:
+        results.append(record)
+        done[record["key"]] = record
+        bar.update()
+
+    execute(todo, executor, on_result, workers=workers, address=address, retries=retries)
+    bar.close()
+    wall = time.perf_counter() - start
+    records = [done[j.key] for j in jobs]
+    summary = report.cells(records, [j.to_dict() for j in jobs])
+    title = f"evla-sim {preset.name}: {preset.description}"
+    result = {
+        "benchmark": "run",
+        "preset": preset.name,
+        "description": preset.description,
+        "policies": {name: {"path": r.path, "sha256": r.sha256, "kind": r.kind} for name, r in recipes.items()},
+        "executor": executor,
+        "workers": workers,
+        "episodes": len(records),
+        "episodes_this_invocation": len(todo),
+        "wall_s_this_invocation": wall,
+        "episodes_per_hour": 3600 * len(todo) / wall if todo and wall > 0 else None,
+        "failed": sum(r["status"] == "failed" for r in records),
+        "context": run_context(),
+        "tables": summary,
+        "records": records,
+    }
+    write_atomic(out_dir / "results.json", json.dumps(result, indent=1).encode())
+    write_atomic(out_dir / "results.csv", report.to_csv(summary).encode())
+    write_atomic(out_dir / "table.txt", (report.format_tables(summary) + "\n").encode())
+    write_atomic(out_dir / "heatmap.png", report.heatmap_png(summary, title))
+    return result

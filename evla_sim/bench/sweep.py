@@ -1,0 +1,271 @@
+"""The sweep runner behind ``evla-bench run``: task x condition x policy x variant x fixed
+configuration x seed, one episode per job, on an in-process, local-process-pool or Ray executor.
+
+Results stream to ``OUT/results.jsonl``, one line per finished episode, flushed and fsynced, so
+a killed run loses at most the episodes in flight; ``--resume`` skips every job already in the
+file (a torn last line from a kill is discarded and that episode rerun). An episode that raises
+(or whose worker dies) is retried ``retries`` times, then recorded with ``status: "failed"`` and
+its error: never silently dropped. Physics, rendering and the sensor are seeded per episode, so
+the same jobs give the same results on every executor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+from evla_sim.bench.presets import Condition, Preset, Variant
+
+EXECUTORS = ("inprocess", "pool", "ray")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One episode of a sweep. All fields are JSON values (a job crosses process boundaries)."""
+
+    task: str
+    condition: Condition
+    policy: str
+    variant: Variant
+    config: int | None
+    seed: int
+    env_kwargs: dict = field(default_factory=dict)
+
+    @property
+    def key(self) -> str:
+        """Stable identity of the job in the results file."""
+        where = f"config={self.config}" if self.config is not None else "random"
+        return f"{self.task}|{self.condition.label}|{self.policy}|{self.variant.label}|{where}|seed={self.seed}"
+
+    @property
+    def full_env_kwargs(self) -> dict:
+        return {**self.env_kwargs, "lux": self.condition.lux, "exposure_s": self.condition.exposure_s}
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def plan_jobs(preset: Preset, policies: Iterable[str], tasks: Iterable[str] | None = None,
+              configs: Iterable[int] | None = None, seeds: Iterable[int] = (0,),
+              random_spawns: int = 0, env_kwargs: dict | None = None) -> list[Job]:
+    """Every job of a sweep, in table order. ``configs=None`` means all 10 fixed configurations;
+    ``random_spawns=N`` adds N random spawns (seeds 0..N-1) per cell instead."""
+    jobs = []
+    for task in tasks or preset.tasks:
+        for policy in policies:
+            for variant in preset.variants:
+                for condition in preset.conditions:
+                    if random_spawns:
+                        places = [(None, s) for s in range(random_spawns)]
+                    else:
+                        places = [(c, s) for c in (range(10) if configs is None else configs) for s in seeds]
+                    for config, seed in places:
+                        jobs.append(Job(task, condition, policy, variant,
+                                        None if config is None else int(config), int(seed), dict(env_kwargs or {})))
+    keys = [j.key for j in jobs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("the sweep plans the same episode twice (repeated configs or seeds?)")
+    return jobs
+
+
+def run_job(job: Job) -> dict:
+    """Run one episode; returns its record (the env's partial credit, stages, counters)."""
+    import gymnasium as gym
+
+    import evla_sim  # noqa: F401  (registers the ids in fresh workers)
+    from evla_sim.policies import load_recipe, make_policy
+
+    start = time.perf_counter()
+    recipe = load_recipe(job.policy)
+    env = gym.make(job.task, **job.full_env_kwargs)
+    try:
+        policy = make_policy(recipe, env, job.variant.overrides)
+        options = {} if job.config is None else {"config": job.config}
+        obs, info = env.reset(seed=job.seed, options=options)
+        policy.reset()
+        steps = events = 0
+        terminated = truncated = False
+        while not (terminated or truncated):
+            obs, _, terminated, truncated, info = env.step(policy(obs))
+            steps += 1
+            events += int(obs["events"].size)
+        return {
+            "key": job.key,
+            "status": "ok",
+            "job": job.to_dict(),
+            "env_id": job.task,
+            "env_kwargs": job.full_env_kwargs,
+            "recipe_sha256": recipe.sha256,
+            "score": float(info["score"]),
+            "is_success": bool(info["is_success"]),
+            "stages": dict(info["stages"]),
+            "steps": steps,
+            "sim_time_s": steps / 30.0,
+            "events": events,
+            "episode": env.unwrapped.episode,
+            "wall_s": time.perf_counter() - start,
+            "worker_pid": os.getpid(),
+        }
+    finally:
+        env.close()
+
+
+def _failure(job: Job, error: BaseException | str, attempts: int) -> dict:
+    text = error if isinstance(error, str) else "".join(traceback.format_exception_only(type(error), error)).strip()
+    return {"key": job.key, "status": "failed", "job": job.to_dict(), "env_id": job.task,
+            "env_kwargs": job.full_env_kwargs, "error": text, "attempts": attempts}
+
+
+class ResultsFile:
+    """The append-only JSONL results of one sweep (one record per finished job)."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def load(self, repair: bool = False) -> dict[str, dict]:
+        """Records by job key. A torn last line (a kill mid-write) is dropped, and with
+        ``repair`` removed from the file; any other unreadable line is an error naming it."""
+        if not self.path.exists():
+            return {}
+        raw = self.path.read_bytes()
+        lines = raw.split(b"\n")
+        records: dict[str, dict] = {}
+        torn = False
+        for number, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue
+            try:
+                record = json.loads(line)
+                key, status = record["key"], record["status"]
+            except (json.JSONDecodeError, KeyError, TypeError) as err:
+                if number == len(lines) and not raw.endswith(b"\n"):
+                    torn = True
+                    continue
+                raise ValueError(f"malformed results file {self.path}, line {number}: {err!r}") from err
+            if status not in ("ok", "failed"):
+                raise ValueError(f"malformed results file {self.path}, line {number}: status {status!r}")
+            if key in records:
+                raise ValueError(f"results file {self.path} has job {key!r} twice (line {number})")
+            records[key] = record
+        if torn and repair:
+            keep = raw[: raw.rfind(b"\n") + 1]
+            tmp = self.path.with_suffix(".jsonl.tmp")
+            tmp.write_bytes(keep)
+            os.replace(tmp, self.path)
+        return records
+
+    def append(self, record: dict) -> None:
+        with open(self.path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def execute(jobs: list[Job], executor: str, on_result: Callable[[dict], None], workers: int | None = None,
+            address: str | None = None, retries: int = 1, runner: Callable[[Job], dict] = run_job) -> None:
+    """Run ``jobs`` on ``executor``, calling ``on_result(record)`` in the driver as each ends."""
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; available: {', '.join(EXECUTORS)}")
+    if retries < 0:
+        raise ValueError(f"retries must be >= 0; got {retries!r}")
+    if executor == "inprocess":
+        for job in jobs:
+            for attempt in range(1, retries + 2):
+                try:
+                    on_result(runner(job))
+                    break
+                except Exception as err:  # noqa: BLE001  (recorded, never dropped)
+                    if attempt == retries + 1:
+                        on_result(_failure(job, err, attempt))
+    elif executor == "pool":
+        _execute_pool(jobs, on_result, workers or os.cpu_count() or 1, retries, runner)
+    else:
+        _execute_ray(jobs, on_result, workers, address, retries, runner)
+
+
+def _execute_pool(jobs, on_result, workers, retries, runner) -> None:
+    import multiprocessing
+
+    attempts = {job.key: 0 for job in jobs}
+    queue = list(jobs)
+    while queue:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+        futures = {pool.submit(runner, job): job for job in queue}
+        queue = []
+        broken = False
+        try:
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    job = futures[future]
+                    try:
+                        on_result(future.result())
+                        continue
+                    except BrokenProcessPool as err:
+                        broken = True
+                        error = f"worker process died: {err}"
+                    except Exception as err:  # noqa: BLE001
+                        error = err
+                    attempts[job.key] += 1
+                    if attempts[job.key] > retries:
+                        on_result(_failure(job, error, attempts[job.key]))
+                    else:
+                        queue.append(job)
+                if broken:
+                    break  # the pool is unusable: restart it with what is left
+        finally:
+            if broken:
+                for future, job in futures.items():
+                    if not future.done() and job not in queue:
+                        queue.append(job)
+            pool.shutdown(wait=not broken, cancel_futures=True)
+
+
+def _execute_ray(jobs, on_result, workers, address, retries, runner) -> None:
+    try:
+        import ray
+    except ImportError as err:
+        raise ValueError("the ray executor needs the 'ray' extra: pip install 'evla-sim[ray]'") from err
+    started_here = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers or os.cpu_count(), ignore_reinit_error=True, log_to_driver=False,
+                     include_dashboard=False)
+        started_here = True
+    try:
+        # Ray retries a crashed worker (max_retries) and an exception (retry_exceptions) itself
+        remote = ray.remote(max_retries=retries, retry_exceptions=True)(runner)
+        refs = {remote.remote(job): job for job in jobs}
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                job = refs[ref]
+                try:
+                    on_result(ray.get(ref))
+                except Exception as err:  # noqa: BLE001  (RayTaskError, WorkerCrashedError)
+                    on_result(_failure(job, err, retries + 1))
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write a whole file so that readers see the old or the new one, never a torn one."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)

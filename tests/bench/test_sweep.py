@@ -1,0 +1,146 @@
+"""The sweep runner: identical results on every executor (a real local Ray included), resume
+after a kill, retries, failures reported, clear errors."""
+
+import json
+import os
+
+import pytest
+
+from evla_sim.bench.presets import Condition, Preset, get_preset
+from evla_sim.bench.run_sweep import run_sweep
+from evla_sim.bench.sweep import ResultsFile, execute, plan_jobs, run_job
+
+SMALL = {"width": 86, "height": 64}
+TINY = Preset("tiny", "two lux levels", (Condition("200 lux", 200.0), Condition("20 lux", 20.0)))
+
+
+def tiny_jobs():
+    return plan_jobs(TINY, ["scripted_expert"], configs=[0], env_kwargs=SMALL)
+
+
+def collect(executor, jobs, **kwargs):
+    records = []
+    execute(jobs, executor, records.append, **kwargs)
+    return {r["key"]: r for r in records}
+
+
+def essentials(records):
+    return {k: (r["status"], r["score"], r["steps"], r["events"], r["stages"]) for k, r in records.items()}
+
+
+def test_same_jobs_same_results_on_every_executor():
+    jobs = tiny_jobs()
+    inprocess = collect("inprocess", jobs)
+    pool = collect("pool", jobs, workers=2)
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        on_ray = collect("ray", jobs)
+    finally:
+        ray.shutdown()
+    assert set(inprocess) == {j.key for j in jobs}
+    assert all(r["score"] == 1.0 for r in inprocess.values())
+    assert essentials(pool) == essentials(inprocess)
+    assert essentials(on_ray) == essentials(inprocess)
+    assert len({r["worker_pid"] for r in pool.values()}) >= 1 and os.getpid() not in {r["worker_pid"] for r in pool.values()}
+
+
+def flaky_runner(job):
+    """Fails the first attempt of every job (a marker file per job), then runs it for real."""
+    marker = os.path.join(os.environ["EVLA_TEST_MARKERS"], job.key.replace("/", "_").replace("|", "_"))
+    if not os.path.exists(marker):
+        open(marker, "w").close()
+        raise RuntimeError("transient failure")
+    return run_job(job)
+
+
+def broken_runner(job):
+    raise RuntimeError(f"always fails: {job.condition.label}")
+
+
+def dying_runner(job):
+    os._exit(3)  # the worker process dies without a word
+
+
+@pytest.mark.parametrize("executor", ["inprocess", "pool"])
+def test_a_failed_episode_is_retried(executor, tmp_path, monkeypatch):
+    monkeypatch.setenv("EVLA_TEST_MARKERS", str(tmp_path))
+    records = collect(executor, tiny_jobs()[:1], retries=1, runner=flaky_runner, workers=1)
+    (record,) = records.values()
+    assert record["status"] == "ok" and record["score"] == 1.0
+
+
+@pytest.mark.parametrize("executor, runner, message", [
+    ("inprocess", broken_runner, "always fails: 200 lux"),
+    ("pool", broken_runner, "always fails: 200 lux"),
+    ("pool", dying_runner, "worker process died"),
+])
+def test_an_episode_that_keeps_failing_is_reported_not_dropped(executor, runner, message):
+    jobs = tiny_jobs()[:1]
+    records = collect(executor, jobs, retries=2, runner=runner, workers=1)
+    (record,) = records.values()
+    assert record["status"] == "failed" and record["attempts"] == 3 and message in record["error"]
+
+
+def test_a_killed_run_resumes_without_losing_or_double_counting(tmp_path):
+    out = tmp_path / "run"
+    first = run_sweep(TINY, ["scripted_expert"], out, configs=[0, 1], env_kwargs=SMALL,
+                      executor="inprocess", progress=False)
+    assert first["episodes"] == 4
+    # simulate a kill: keep two finished lines and half of the third
+    lines = (out / "results.jsonl").read_text().splitlines(keepends=True)
+    (out / "results.jsonl").write_text("".join(lines[:2]) + lines[2][: len(lines[2]) // 2])
+    again = run_sweep(TINY, ["scripted_expert"], out, configs=[0, 1], env_kwargs=SMALL,
+                      executor="inprocess", resume=True, progress=False)
+    assert again["episodes_this_invocation"] == 2 and again["episodes"] == 4
+    records = ResultsFile(out / "results.jsonl").load()
+    assert len(records) == 4 and len((out / "results.jsonl").read_text().splitlines()) == 4
+    assert [r["score"] for r in again["records"]] == [r["score"] for r in first["records"]]
+    for name in ("results.json", "results.csv", "table.txt", "heatmap.png"):
+        assert (out / name).stat().st_size > 0
+    table = (out / "table.txt").read_text()
+    assert "scripted_expert" in table and "200 lux" in table and "n=2" in table
+    summary = json.loads((out / "results.json").read_text())
+    assert summary["context"]["git_commit"] and summary["policies"]["scripted_expert"]["sha256"]
+    assert summary["records"][0]["env_kwargs"] == {**SMALL, "lux": 200.0, "exposure_s": 0.010}
+
+
+def test_an_existing_run_needs_resume_and_the_same_plan(tmp_path):
+    out = tmp_path / "run"
+    run_sweep(TINY, ["scripted_expert"], out, configs=[0], env_kwargs=SMALL, executor="inprocess", progress=False)
+    with pytest.raises(ValueError, match="already exists: pass --resume"):
+        run_sweep(TINY, ["scripted_expert"], out, configs=[0], env_kwargs=SMALL, executor="inprocess", progress=False)
+    with pytest.raises(ValueError, match="different sweep"):
+        run_sweep(TINY, ["scripted_expert"], out, configs=[0, 1], env_kwargs=SMALL, executor="inprocess",
+                  resume=True, progress=False)
+
+
+def test_a_malformed_results_file_names_the_line(tmp_path):
+    path = tmp_path / "results.jsonl"
+    path.write_text('{"key": "a", "status": "ok"}\nnot json\n{"key": "b", "status": "ok"}\n')
+    with pytest.raises(ValueError, match="line 2"):
+        ResultsFile(path).load()
+    path.write_text('{"key": "a", "status": "ok"}\n{"key": "a", "status": "ok"}\n')
+    with pytest.raises(ValueError, match="twice"):
+        ResultsFile(path).load()
+
+
+def test_unknown_names_list_what_exists():
+    with pytest.raises(ValueError, match="unknown preset 'dark'; available: main, lowlight, extreme, blur"):
+        get_preset("dark")
+    with pytest.raises(ValueError, match="unknown executor 'slurm'; available: inprocess, pool, ray"):
+        execute([], "slurm", print)
+    from evla_sim.policies import load_recipe
+
+    with pytest.raises(ValueError, match="unknown policy recipe 'evla_adapter'; available: scripted_expert"):
+        load_recipe("evla_adapter")
+
+
+def test_presets_mirror_the_paper():
+    assert [c.lux for c in get_preset("lowlight").conditions] == [75, 40, 35, 30, 25, 20]
+    assert [c.lux for c in get_preset("extreme").conditions] == [15, 10, 8, 6, 4, 2]
+    blur = get_preset("blur").conditions
+    assert [c.exposure_s for c in blur] == [0.1, 0.2, 0.3, 0.4, 0.5, 1.0]
+    assert all(abs(c.lux * c.exposure_s - 2.0) < 1e-9 for c in blur)  # brightness of 200 lux x 10 ms
+    assert len(get_preset("windows").variants) == 6 and len(get_preset("representations").variants) == 4
