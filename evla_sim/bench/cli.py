@@ -9,6 +9,7 @@ Usage::
     evla-bench run --preset lowlight --out runs/ll --resume   # finish a killed run
     evla-bench run --executor ray --address auto     # the same sweep on a Ray cluster
     evla-bench env --json out.json          # env speed (pipeline vs rendering) and memory
+    evla-bench speed                        # sensor and env speed, each against its reference
     evla-bench sensors --json out.json      # DAVIS346 calibration, event rates and speed
     evla-bench sensors --quick              # shorter streams and fewer repeats (CI)
 
@@ -115,6 +116,28 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if result["failed"] == 0 else 1
 
 
+def _speed(args: argparse.Namespace) -> int:
+    from evla_sim.bench import env_bench, sensor_bench
+
+    sensor = sensor_bench.speed_figures(sensor_bench.SensorBenchConfig(speed_repeats=30))
+    env = env_bench.run(env_bench.EnvBenchConfig(steps=args.steps), progress=not args.no_progress)
+    rows = [
+        ("DVS, ms per frame pair", sensor["dvs_ms_per_pair"], sensor["naive"]["dvs_ms_per_pair"], "naive numpy DVS"),
+        ("APS, ms per frame", sensor["aps_ms_per_frame"], sensor["naive"]["aps_ms_per_frame"], "naive numpy APS"),
+        ("count window, ms", sensor["count_window_ms"], sensor["naive"]["count_window_ms"], "np.add.at count frame"),
+        ("env step, ms", 1e3 / env["pipeline_steps_per_s"], 1e3 / env["render_only_steps_per_s"], "rendering alone"),
+    ]
+    print(f"{'figure':<26}{'evla-sim':>10}{'reference':>11}{'ratio':>8}  reference is")
+    for label, ours, ref, what in rows:
+        print(f"{label:<26}{ours:>10.3f}{ref:>11.3f}{ours / ref:>8.2f}  {what}")
+    print("policy inference: no learned policy recipe exists yet (policies/ holds only the scripted expert)")
+    if args.json:
+        _write_json_atomic(Path(args.json), {"benchmark": "speed", "sensor": sensor, "env": env,
+                                             "rows": [dict(zip(("figure", "ours", "reference", "reference_is"), r)) for r in rows]})
+        print(f"wrote {args.json}")
+    return 0
+
+
 def _check_task(value: str) -> str:
     import gymnasium as gym
 
@@ -175,6 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--height", type=int, default=None, help="render/sensor height (default 260)")
     run.add_argument("--no-progress", action="store_true")
     run.set_defaults(func=_run)
+
+    speed = sub.add_parser("speed", help="one table of speed figures, each as a ratio to its reference")
+    speed.add_argument("--steps", type=int, default=300, help="env steps to time")
+    speed.add_argument("--json", metavar="FILE")
+    speed.add_argument("--no-progress", action="store_true")
+    speed.set_defaults(func=_speed)
 
     env = sub.add_parser("env", help="env speed (full pipeline vs rendering alone) and memory")
     env.add_argument("--lux", type=_lux, default=20.0)

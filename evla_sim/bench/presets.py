@@ -52,6 +52,7 @@ PRESETS: dict[str, Preset] = {
     p.name: p
     for p in (
         Preset("main", "the main job: 200, 75, 40 and 20 lux", _lux(200, 75, 40, 20)),
+        Preset("smoke", "a quick check (CI): 200 and 20 lux", _lux(200, 20)),
         Preset("lowlight", "paper Tab. 1: 75 .. 20 lux", _lux(75, 40, 35, 30, 25, 20)),
         Preset("extreme", "paper Tab. S1: 15 .. 2 lux", _lux(15, 10, 8, 6, 4, 2)),
         Preset(
