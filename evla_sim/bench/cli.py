@@ -55,20 +55,36 @@ def _sensors(args: argparse.Namespace) -> int:
 
 
 def _expert(args: argparse.Namespace) -> int:
-    from evla_sim.bench import expert_eval
+    """The scripted expert through the full env: ``run`` with one lux column per --lux value."""
+    import shutil
 
+    from evla_sim.bench.presets import Condition, Preset
+    from evla_sim.bench.report import format_tables
+    from evla_sim.bench.run_sweep import run_sweep
+
+    preset = Preset("expert", "scripted expert", tuple(Condition(f"{lx:g} lux", lx) for lx in args.lux),
+                    tasks=(args.task,))
     configs = None if args.seeds else _parse_configs(args.configs)
-    seeds = list(range(args.first_seed, args.first_seed + args.seeds)) if args.seeds else None
-    result = expert_eval.run(args.task, args.lux, configs=configs, seeds=seeds, workers=args.workers,
-                             progress=not args.no_progress)
-    what = f"{len(seeds)} random spawns" if seeds else f"{len(configs)} fixed configurations"
-    print(expert_eval.format_table(args.task, result["rows"], what))
-    print(f"\n{len(result['episodes'])} episodes in {result['wall_s']:.0f} s on {result['workers']} worker(s): "
-          f"{result['episodes_per_hour']:.0f} episodes/hour")
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="evla-expert-"))
+    try:
+        result = run_sweep(preset, ["scripted_expert"], out, configs=configs, random_spawns=args.seeds,
+                           executor="pool", workers=args.workers, resume=args.resume,
+                           progress=not args.no_progress)
+    except ValueError as err:
+        print(f"evla-bench: error: {err}", file=sys.stderr)
+        return 2
+    what = f"{args.seeds} random spawns" if args.seeds else f"{len(configs)} fixed configurations"
+    print(f"scripted expert, {what}\n")
+    print(format_tables(result["tables"]))
+    print(f"\n{result['episodes']} episodes, {result['failed']} failed; "
+          + (f"{result['episodes_per_hour']:.0f} episodes/hour on {result['workers'] or os.cpu_count()} worker(s)"
+             if result["episodes_per_hour"] else "nothing left to run"))
     if args.json:
-        _write_json_atomic(Path(args.json), result)
+        shutil.copyfile(out / "results.json", args.json)
         print(f"wrote {args.json}")
-    return 0
+    if not args.out:
+        shutil.rmtree(out, ignore_errors=True)
+    return 0 if result["failed"] == 0 else 1
 
 
 def _parse_configs(text: str) -> list[int]:
@@ -172,10 +188,11 @@ def build_parser() -> argparse.ArgumentParser:
     expert.add_argument("--task", type=_check_task, default="EVLA/PickPlace-v0")
     expert.add_argument("--lux", type=_lux, nargs="+", default=[200.0, 75.0, 40.0, 20.0])
     expert.add_argument("--configs", default="all", help="fixed configurations: 'all' or e.g. 0,3,7")
-    expert.add_argument("--seeds", type=int, default=0, help="run N random spawns instead of the fixed configurations")
-    expert.add_argument("--first-seed", type=int, default=0)
+    expert.add_argument("--seeds", type=int, default=0, help="run N random spawns (seeds 0..N-1) instead")
     expert.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
-    expert.add_argument("--json", metavar="FILE")
+    expert.add_argument("--json", metavar="FILE", help="also write the full results.json here")
+    expert.add_argument("--out", default=None, help="keep the run folder (results.jsonl, tables, heatmap) here")
+    expert.add_argument("--resume", action="store_true", help="finish the run recorded in --out")
     expert.add_argument("--no-progress", action="store_true")
     expert.set_defaults(func=_expert)
 

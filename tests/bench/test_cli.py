@@ -46,8 +46,8 @@ def test_expert_benchmark_writes_a_parseable_result(tmp_path):
     out = run_cli("expert", "--lux", "200", "--configs", "1", "--workers", "1", "--no-progress", "--json", str(path))
     assert out.returncode == 0, out.stderr
     result = json.loads(path.read_text())
-    (row,) = result["rows"]
-    assert row["n"] == 1 and row["mean_score_pct"] == 100.0
+    (cell,) = result["tables"]["EVLA/PickPlace-v0"]["scripted_expert"].values()
+    assert cell["n"] == 1 and cell["mean_pct"] == 100.0
     assert result["context"]["git_commit"] and result["context"]["packages"]["mujoco"]
     assert "scripted expert" in out.stdout and "200 lux" in out.stdout
 
