@@ -12,6 +12,8 @@ CONTROL_HZ = 30
 
 ENVS = {
     "EVLA/PickPlace-v0": ("evla_sim.envs.pick_place:PickPlaceEnv", 60.0),
+    "EVLA/Sorting-v0": ("evla_sim.envs.sorting:SortingEnv", 90.0),
+    "EVLA/Stacking-v0": ("evla_sim.envs.stacking:StackingEnv", 60.0),
 }
 
 for env_id, (entry_point, time_limit_s) in ENVS.items():

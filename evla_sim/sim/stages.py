@@ -1,7 +1,8 @@
 """Task-stage predicates on the physics state (pure functions of model and data).
 
 They feed a task's `evaluate()`: e.g. Pick-Place "picked" = `cube_lifted` and
-`cube_between_fingers`; "placed" = `cube_in_cup`. Nothing here changes `data`.
+`cube_between_fingers`; "placed" = `cube_in_cup`; Stacking "stacked" = `cube_on_cube` held
+for 0.5 s (the timer lives in the env). Nothing here changes `data`.
 Lengths in metres, speeds in m/s, world frame.
 """
 
@@ -104,3 +105,55 @@ def cube_in_cup(
         dof = model.jnt_dofadr[jnt]
         speed = float(np.linalg.norm(data.qvel[dof : dof + 3]))
     return speed <= max_speed_m_s and not touching_robot(model, data, cube)
+
+
+def touching_bodies(model: mujoco.MjModel, data: mujoco.MjData, body_a: str, body_b: str) -> bool:
+    """Whether any geom of `body_a` is in contact with any geom of `body_b`."""
+    a, b = model.body(body_a).id, model.body(body_b).id
+    b1, b2, _, _ = _contact_bodies(model, data)
+    return bool(np.any(((b1 == a) & (b2 == b)) | ((b1 == b) & (b2 == a))))
+
+
+def _linear_speed_m_s(model: mujoco.MjModel, data: mujoco.MjData, body: str) -> float:
+    jnt = model.body(body).jntadr[0]
+    if jnt < 0:
+        return 0.0
+    dof = model.jnt_dofadr[jnt]
+    return float(np.linalg.norm(data.qvel[dof : dof + 3]))
+
+
+def cube_on_cube(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    top: str,
+    bottom: str,
+    max_offset_m: float | None = None,
+    height_tol_m: float = 0.004,
+    max_speed_m_s: float = 0.05,
+) -> bool:
+    """Whether cube `top` rests on cube `bottom`, released, with `bottom` free of the arm too.
+
+    Resting on: `top` touches `bottom`; its centre is at most `max_offset_m` (default: half the
+    bottom cube's edge) from the bottom cube's centre horizontally and one half-edge each above
+    it within `height_tol_m` (so it lies flat, not tilted against it); its linear speed is at
+    most `max_speed_m_s`. Released: no part of the arm touches either cube. Lengths in m.
+    """
+    half_top, half_bottom = cube_half_size_m(model, top), cube_half_size_m(model, bottom)
+    if max_offset_m is None:
+        max_offset_m = half_bottom
+    p_top, p_bottom = data.body(top).xpos, data.body(bottom).xpos
+    if np.hypot(*(p_top[:2] - p_bottom[:2])) > max_offset_m:
+        return False
+    if abs(p_top[2] - p_bottom[2] - (half_top + half_bottom)) > height_tol_m:
+        return False
+    return (
+        touching_bodies(model, data, top, bottom)
+        and _linear_speed_m_s(model, data, top) <= max_speed_m_s
+        and not touching_robot(model, data, top)
+        and not touching_robot(model, data, bottom)
+    )
+
+
+def cube_in_any_cup(model: mujoco.MjModel, data: mujoco.MjData, cube: str, cups, max_speed_m_s: float = 0.05) -> bool:
+    """Whether the cube rests (released) inside any of the cups named in `cups`."""
+    return any(cube_in_cup(model, data, cube, cup, max_speed_m_s) for cup in cups)

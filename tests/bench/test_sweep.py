@@ -127,7 +127,7 @@ def test_a_malformed_results_file_names_the_line(tmp_path):
 
 
 def test_unknown_names_list_what_exists():
-    with pytest.raises(ValueError, match="unknown preset 'dark'; available: main, lowlight, extreme, blur"):
+    with pytest.raises(ValueError, match="unknown preset 'dark'; available: main, smoke, lowlight, extreme, blur"):
         get_preset("dark")
     with pytest.raises(ValueError, match="unknown executor 'slurm'; available: inprocess, pool, ray"):
         execute([], "slurm", print)
