@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import mujoco
-import numpy as np
-
-from evla_sim.envs.tabletop import TabletopEnv
-from evla_sim.envs.task_spec import PickPlaceSpec
-from evla_sim.sim import scene, stages
+from evla_sim.envs.spec_env import TaskSpecEnv
+from evla_sim.sim import stages
 
 
-class PickPlaceEnv(TabletopEnv):
+class PickPlaceEnv(TaskSpecEnv):
     """## Description
     The SO100 arm must pick up one cube (red, yellow or green, 2.25 cm, 15 g) from a spawn region
     on the table and place it in a fixed cup, seeing the scene only through a wrist-mounted
@@ -66,55 +62,11 @@ class PickPlaceEnv(TabletopEnv):
     - v0: initial release.
     """
 
-    stage_scores = {"picked": 0.5, "placed": 0.5}
-
-    def __init__(self, **kwargs):
-        self.spec_data = PickPlaceSpec.load()
-        self.stage_scores = dict(self.spec_data.stage_scores)
-        super().__init__(**kwargs)
-        self._cube_geom = self.model.geom(f"{self.spec_data.cube_name}_geom").id
-
-    def _build_model(self) -> mujoco.MjModel:
-        s = self.spec_data
-        return scene.build_scene(
-            cubes=[scene.CubeSpec(s.cube_name, scene.color_rgba(s.colors[0]), s.cube_size_m, s.cube_mass_kg)],
-            cups=[scene.CupSpec(s.cup_name, xy_m=s.cup_xy_m, inner_radius_m=s.cup_inner_radius_m,
-                                height_m=s.cup_height_m)],
-            table_height_m=s.table_height_m,
-        )
-
-    def _sample_episode(self, rng: np.random.Generator, options: dict) -> dict:
-        s = self.spec_data
-        unknown = set(options) - {"config", "random_arm_pose"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: ['config', 'random_arm_pose']")
-        if options.get("config") is not None:
-            i = options["config"]
-            n = len(s.fixed_configurations)
-            if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < n:
-                raise ValueError(f"options['config'] must be an integer in 0..{n - 1}; got {i!r}")
-            c = s.fixed_configurations[int(i)]
-            return {"config": int(i), "cube_xy_m": list(c.cube_xy_m), "cube_yaw_rad": c.cube_yaw_rad, "color": c.color}
-        return {
-            "config": None,
-            "cube_xy_m": [float(rng.uniform(*s.spawn_x_m)), float(rng.uniform(*s.spawn_y_m))],
-            "cube_yaw_rad": float(rng.uniform(*s.spawn_yaw_rad)),
-            "color": str(s.colors[int(rng.integers(len(s.colors)))]),
-        }
-
-    def _apply_episode(self, episode: dict) -> None:
-        s = self.spec_data
-        self.model.geom_rgba[self._cube_geom] = scene.color_rgba(episode["color"])
-        z = s.table_height_m + s.cube_size_m / 2
-        scene.set_free_body_pose(self.model, self.data, s.cube_name,
-                                 np.array([*episode["cube_xy_m"], z]), episode["cube_yaw_rad"])
-        self.task = s.instruction.format(color=episode["color"])
+    spec_file = "pick_place.json"
 
     def _reached_stages(self) -> dict[str, bool]:
-        s = self.spec_data
-        placed = stages.cube_in_cup(self.model, self.data, s.cube_name, s.cup_name)
-        picked = placed or (
-            stages.cube_lifted(self.data, s.cube_name, s.table_height_m, s.min_lift_m)
-            and stages.cube_between_fingers(self.model, self.data, s.cube_name)
-        )
+        s = self.task_spec
+        cube, cup = s.objects[0].name, s.cups[0].name
+        placed = stages.cube_in_cup(self.model, self.data, cube, cup)
+        picked = placed or self._lifted_and_held(cube, float(s.stage("picked").params["min_lift_m"]))
         return {"picked": picked, "placed": placed}

@@ -84,7 +84,10 @@ class TaskSpecEnv(TabletopEnv):
             self.model.geom_rgba[self._object_geoms[o.name]] = scene.color_rgba(p["color"])
             z = s.table_height_m + o.size_m / 2
             scene.set_free_body_pose(self.model, self.data, o.name, np.array([*p["xy_m"], z]), p["yaw_rad"])
-        self.task = s.instruction.format(**{n: p["color"] for n, p in episode["objects"].items()})
+        colors = {n: p["color"] for n, p in episode["objects"].items()}
+        if len(colors) == 1:  # a single object's colour is also "{color}"
+            colors["color"] = next(iter(colors.values()))
+        self.task = s.instruction.format(**colors)
 
     # --- stage helpers ---------------------------------------------------------------------
     def _lifted_and_held(self, cube: str, min_lift_m: float) -> bool:

@@ -25,8 +25,7 @@ times in s.
 
 The single-object shorthand of ``tasks/pick_place.json`` (``"cube"``, ``"cup"``, ``"colors"``
 and configurations with ``cube_xy_m``/``cube_yaw_rad``/``color``) is accepted and normalised to
-the general form, so every task loads through this one loader; :class:`PickPlaceSpec` is the
-typed single-cube view the Pick-Place env reads.
+the general form, so every task loads through this one loader.
 """
 
 from __future__ import annotations
@@ -267,74 +266,3 @@ def load_task_spec(name: str | Path) -> TaskSpec:
         raise ValueError(f"malformed task spec {path}: {err!r}") from err
     spec.validate(str(path))
     return spec
-
-
-# --- the Pick-Place view -------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FixedConfiguration:
-    """A Pick-Place fixed evaluation configuration: the cube's pose (m, rad) and colour."""
-
-    id: int
-    cube_xy_m: tuple[float, float]
-    cube_yaw_rad: float
-    color: str
-
-
-@dataclass(frozen=True)
-class PickPlaceSpec:
-    """The Pick-Place task (`tasks/pick_place.json`) as a single-cube, single-cup view of its
-    :class:`TaskSpec`; lengths in m, angles in rad, times in s."""
-
-    instruction: str
-    time_limit_s: float
-    table_height_m: float
-    colors: tuple[str, ...]
-    cube_name: str
-    cube_size_m: float
-    cube_mass_kg: float
-    cup_name: str
-    cup_xy_m: tuple[float, float]
-    cup_inner_radius_m: float
-    cup_height_m: float
-    spawn_x_m: tuple[float, float]
-    spawn_y_m: tuple[float, float]
-    spawn_yaw_rad: tuple[float, float]
-    stage_scores: dict
-    min_lift_m: float
-    fixed_configurations: tuple[FixedConfiguration, ...]
-
-    @classmethod
-    def load(cls, name: str = "pick_place.json") -> "PickPlaceSpec":
-        return cls.from_task_spec(load_task_spec(name), str(task_path(name)))
-
-    @classmethod
-    def from_task_spec(cls, spec: TaskSpec, where: str = "task spec") -> "PickPlaceSpec":
-        if len(spec.objects) != 1 or len(spec.cups) != 1:
-            raise ValueError(f"{where}: Pick-Place needs one object and one cup; got "
-                             f"{[o.name for o in spec.objects]} and {[c.name for c in spec.cups]}")
-        cube, cup, r = spec.objects[0], spec.cups[0], spec.spawn_region
-        return cls(
-            instruction=spec.instruction,
-            time_limit_s=spec.time_limit_s,
-            table_height_m=spec.table_height_m,
-            colors=cube.colors,
-            cube_name=cube.name,
-            cube_size_m=cube.size_m,
-            cube_mass_kg=cube.mass_kg,
-            cup_name=cup.name,
-            cup_xy_m=cup.xy_m,
-            cup_inner_radius_m=cup.inner_radius_m,
-            cup_height_m=cup.height_m,
-            spawn_x_m=r.x_m,
-            spawn_y_m=r.y_m,
-            spawn_yaw_rad=r.yaw_rad,
-            stage_scores=spec.stage_scores,
-            min_lift_m=float(spec.stage("picked").params["min_lift_m"]),
-            fixed_configurations=tuple(
-                FixedConfiguration(c.id, c.objects[cube.name].xy_m, c.objects[cube.name].yaw_rad,
-                                   c.objects[cube.name].color)
-                for c in spec.fixed_configurations
-            ),
-        )

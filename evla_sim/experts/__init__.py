@@ -32,9 +32,9 @@ def for_env(env, params: ExpertParams | None = None):
     base = env.unwrapped
     params = params or ExpertParams()
     if isinstance(base, PickPlaceEnv):
-        spec = base.spec_data
+        spec = base.task_spec
         return PickPlaceExpert(
-            base.model, base.data, cube=spec.cube_name, cup=spec.cup_name,
+            base.model, base.data, cube=spec.objects[0].name, cup=spec.cups[0].name,
             params=params, table_height_m=spec.table_height_m,
         )
     if isinstance(base, SortingEnv):

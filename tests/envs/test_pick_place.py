@@ -117,22 +117,22 @@ def test_same_env_reset_twice_gives_identical_steps():
 
 def test_fixed_configuration_places_the_cube_and_names_its_colour():
     env = make()
-    spec = env.unwrapped.spec_data
+    spec = env.unwrapped.task_spec
     for i in (0, 3):
         env.reset(seed=0, options={"config": i})
-        config = spec.fixed_configurations[i]
-        np.testing.assert_allclose(env.unwrapped.data.body("cube").xpos[:2], config.cube_xy_m, atol=2e-3)
-        assert config.color in env.unwrapped.task
+        placement = spec.configuration(i).objects["cube"]
+        np.testing.assert_allclose(env.unwrapped.data.body("cube").xpos[:2], placement.xy_m, atol=2e-3)
+        assert placement.color in env.unwrapped.task
     env.close()
 
 
 def test_random_resets_stay_in_the_spawn_region():
     env = make()
-    spec = env.unwrapped.spec_data
+    region = env.unwrapped.task_spec.spawn_region
     for seed in range(5):
         env.reset(seed=seed)
-        x, y = env.unwrapped.episode["cube_xy_m"]
-        assert spec.spawn_x_m[0] <= x <= spec.spawn_x_m[1] and spec.spawn_y_m[0] <= y <= spec.spawn_y_m[1]
+        x, y = env.unwrapped.episode["objects"]["cube"]["xy_m"]
+        assert region.x_m[0] <= x <= region.x_m[1] and region.y_m[0] <= y <= region.y_m[1]
     env.close()
 
 

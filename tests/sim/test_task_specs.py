@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from evla_sim.envs.task_spec import PickPlaceSpec, load_task_spec
+from evla_sim.envs.task_spec import load_task_spec
 from evla_sim.sim.paths import task_path
 
 TASKS = ["pick_place.json", "sorting.json", "stacking.json"]
@@ -26,12 +26,13 @@ def test_paper_credit_and_time_limits():
     assert [load_task_spec(n).time_limit_s for n in TASKS] == [60.0, 90.0, 60.0]
 
 
-def test_pick_place_view_matches_its_file():
+def test_pick_place_shorthand_normalises_to_the_general_form():
     raw = json.loads(task_path("pick_place.json").read_text())
-    spec = PickPlaceSpec.load()
-    assert spec.cup_xy_m == tuple(raw["cup"]["xy_m"]) and spec.colors == tuple(raw["colors"])
+    spec = load_task_spec("pick_place.json")
+    assert spec.cups[0].xy_m == tuple(raw["cup"]["xy_m"]) and spec.objects[0].colors == tuple(raw["colors"])
     for c, r in zip(spec.fixed_configurations, raw["fixed_configurations"]):
-        assert (c.cube_xy_m, c.cube_yaw_rad, c.color) == (tuple(r["cube_xy_m"]), r["cube_yaw_rad"], r["color"])
+        placement = c.objects["cube"]
+        assert (placement.xy_m, placement.yaw_rad, placement.color) == (tuple(r["cube_xy_m"]), r["cube_yaw_rad"], r["color"])
 
 
 def _write(tmp_path, edit):
