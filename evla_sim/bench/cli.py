@@ -2,9 +2,9 @@
 
 Usage::
 
-    evla-bench expert                       # scripted expert, 10 fixed Pick-Place configurations
-                                            # at 200, 75, 40 and 20 lux: the partial-credit table
-    evla-bench expert --seeds 50 --lux 200 20 --json out.json   # 50 random spawns instead
+    evla-bench expert                       # scripted expert, 10 fixed configurations of each task
+                                            # at 200, 75, 40 and 20 lux: the partial-credit tables
+    evla-bench expert --task EVLA/PickPlace-v0 --seeds 50 --lux 200 20   # 50 random spawns
     evla-bench run --preset lowlight --out runs/ll   # a sweep: tables, heatmap PNG, JSON, CSV
     evla-bench run --preset lowlight --out runs/ll --resume   # finish a killed run
     evla-bench run --executor ray --address auto     # the same sweep on a Ray cluster
@@ -15,7 +15,7 @@ Usage::
 
 Every ``--json`` result records its context (commit, package versions, CPU, MUJOCO_GL).
 ``sensors`` needs no rendering and finishes in well under a minute on two cores; ``expert``
-with the defaults takes a few minutes on two cores.
+with the defaults (120 episodes) takes about 10-15 minutes on two cores.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def _expert(args: argparse.Namespace) -> int:
     from evla_sim.bench.run_sweep import run_sweep
 
     preset = Preset("expert", "scripted expert", tuple(Condition(f"{lx:g} lux", lx) for lx in args.lux),
-                    tasks=(args.task,))
+                    tasks=tuple(args.task))
     configs = None if args.seeds else _parse_configs(args.configs)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="evla-expert-"))
     try:
@@ -185,7 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     sensors.set_defaults(func=_sensors)
 
     expert = sub.add_parser("expert", help="scripted expert through the full env: partial-credit table")
-    expert.add_argument("--task", type=_check_task, default="EVLA/PickPlace-v0")
+    expert.add_argument("--task", type=_check_task, nargs="+",
+                        default=["EVLA/PickPlace-v0", "EVLA/Sorting-v0", "EVLA/Stacking-v0"])
     expert.add_argument("--lux", type=_lux, nargs="+", default=[200.0, 75.0, 40.0, 20.0])
     expert.add_argument("--configs", default="all", help="fixed configurations: 'all' or e.g. 0,3,7")
     expert.add_argument("--seeds", type=int, default=0, help="run N random spawns (seeds 0..N-1) instead")
