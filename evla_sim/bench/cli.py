@@ -8,6 +8,7 @@ Usage::
     evla-bench run --preset lowlight --out runs/ll   # a sweep: tables, heatmap PNG, JSON, CSV
     evla-bench run --preset lowlight --out runs/ll --resume   # finish a killed run
     evla-bench run --executor ray --address auto     # the same sweep on a Ray cluster
+    evla-bench run --preset smoke --rerun rrd/       # ... and one Rerun recording per episode
     evla-bench env --json out.json          # env speed (pipeline vs rendering) and memory
     evla-bench speed                        # sensor and env speed, each against its reference
     evla-bench sensors --json out.json      # DAVIS346 calibration, event rates and speed
@@ -69,7 +70,8 @@ def _expert(args: argparse.Namespace) -> int:
     try:
         result = run_sweep(preset, ["scripted_expert"], out, configs=configs, random_spawns=args.seeds,
                            executor="pool", workers=args.workers, resume=args.resume,
-                           progress=not args.no_progress)
+                           progress=not args.no_progress, rerun_dir=args.rerun,
+                           rerun_failed_only=args.rerun_failed_only)
     except ValueError as err:
         print(f"evla-bench: error: {err}", file=sys.stderr)
         return 2
@@ -120,7 +122,8 @@ def _run(args: argparse.Namespace) -> int:
         result = run_sweep(preset, args.policy, out, tasks=args.task, configs=configs, seeds=args.seeds,
                            random_spawns=args.random, env_kwargs=env_kwargs, executor=args.executor,
                            workers=args.workers, address=args.address, retries=args.retries,
-                           resume=args.resume, progress=not args.no_progress)
+                           resume=args.resume, progress=not args.no_progress, rerun_dir=args.rerun,
+                           rerun_failed_only=args.rerun_failed_only)
     except ValueError as err:
         print(f"evla-bench: error: {err}", file=sys.stderr)
         return 2
@@ -175,6 +178,13 @@ def _lux(value: str) -> float:
     return lux
 
 
+def _add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--rerun", metavar="DIR", default=None,
+                        help="save one Rerun .rrd per episode in DIR (open with evla-view)")
+    parser.add_argument("--rerun-failed-only", action="store_true",
+                        help="with --rerun: keep recordings of unsuccessful episodes only")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="evla-bench", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -195,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     expert.add_argument("--out", default=None, help="keep the run folder (results.jsonl, tables, heatmap) here")
     expert.add_argument("--resume", action="store_true", help="finish the run recorded in --out")
     expert.add_argument("--no-progress", action="store_true")
+    _add_rerun_arguments(expert)
     expert.set_defaults(func=_expert)
 
     from evla_sim.bench.presets import PRESETS
@@ -215,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--width", type=int, default=None, help="render/sensor width (default 346)")
     run.add_argument("--height", type=int, default=None, help="render/sensor height (default 260)")
     run.add_argument("--no-progress", action="store_true")
+    _add_rerun_arguments(run)
     run.set_defaults(func=_run)
 
     speed = sub.add_parser("speed", help="one table of speed figures, each as a ratio to its reference")

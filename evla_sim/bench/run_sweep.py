@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from pathlib import Path
@@ -11,13 +12,14 @@ from tqdm.auto import tqdm
 from evla_sim.bench import report
 from evla_sim.bench.context import run_context
 from evla_sim.bench.presets import Preset
-from evla_sim.bench.sweep import Job, ResultsFile, execute, plan_jobs, write_atomic
+from evla_sim.bench.sweep import ResultsFile, execute, plan_jobs, run_job, write_atomic
 
 
 def run_sweep(preset: Preset, policies: list[str], out_dir: Path, *, tasks=None, configs=None, seeds=(0,),
               random_spawns: int = 0, env_kwargs: dict | None = None, executor: str = "pool",
               workers: int | None = None, address: str | None = None, retries: int = 1,
-              resume: bool = False, progress: bool = True) -> dict:
+              resume: bool = False, progress: bool = True, rerun_dir: str | None = None,
+              rerun_failed_only: bool = False) -> dict:
     """Run (or finish) a sweep into ``out_dir``; returns the summary written to results.json."""
     from evla_sim.policies import load_recipe
 
@@ -51,7 +53,10 @@ def run_sweep(preset: Preset, policies: list[str], out_dir: Path, *, tasks=None,
         done[record["key"]] = record
         bar.update()
 
-    execute(todo, executor, on_result, workers=workers, address=address, retries=retries)
+    runner = run_job
+    if rerun_dir is not None:
+        runner = functools.partial(run_job, rerun_dir=str(Path(rerun_dir).resolve()), rerun_failed_only=rerun_failed_only)
+    execute(todo, executor, on_result, workers=workers, address=address, retries=retries, runner=runner)
     bar.close()
     wall = time.perf_counter() - start
     records = [done[j.key] for j in jobs]

@@ -76,8 +76,19 @@ def plan_jobs(preset: Preset, policies: Iterable[str], tasks: Iterable[str] | No
     return jobs
 
 
-def run_job(job: Job) -> dict:
-    """Run one episode; returns its record (the env's partial credit, stages, counters)."""
+def rerun_path(rerun_dir: str | Path, job: Job) -> Path:
+    """Where ``--rerun DIR`` saves a job's recording: one .rrd per episode, named by its key."""
+    name = "".join(c if c.isalnum() or c in "-_=." else "_" for c in job.key)
+    return Path(rerun_dir) / f"{name}.rrd"
+
+
+def run_job(job: Job, rerun_dir: str | None = None, rerun_failed_only: bool = False) -> dict:
+    """Run one episode; returns its record (the env's partial credit, stages, counters).
+
+    With ``rerun_dir`` the episode is logged to ``rerun_dir/<key>.rrd`` (see
+    :mod:`evla_sim.viz`); with ``rerun_failed_only`` the file is kept only if the episode did not
+    succeed.
+    """
     import gymnasium as gym
 
     import evla_sim  # noqa: F401  (registers the ids in fresh workers)
@@ -86,17 +97,34 @@ def run_job(job: Job) -> dict:
     start = time.perf_counter()
     recipe = load_recipe(job.policy)
     env = gym.make(job.task, **job.full_env_kwargs)
+    log = None
     try:
         policy = make_policy(recipe, env, job.variant.overrides)
         options = {} if job.config is None else {"config": job.config}
         obs, info = env.reset(seed=job.seed, options=options)
         policy.reset()
+        if rerun_dir is not None:
+            from evla_sim.viz import RolloutLogger
+
+            log = RolloutLogger.to_file(rerun_path(rerun_dir, job), env, spec=job.to_dict())
+            log.log_reset(obs, info)
         steps = events = 0
         terminated = truncated = False
         while not (terminated or truncated):
-            obs, _, terminated, truncated, info = env.step(policy(obs))
+            action = policy(obs)
+            obs, reward, terminated, truncated, info = env.step(action)
+            if log is not None:
+                log.log_step(action, obs, reward, info)
             steps += 1
             events += int(obs["events"].size)
+        recording = None
+        if log is not None:
+            log.close()
+            log = None
+            recording = str(rerun_path(rerun_dir, job))
+            if rerun_failed_only and info["is_success"]:
+                Path(recording).unlink()
+                recording = None
         return {
             "key": job.key,
             "status": "ok",
@@ -113,8 +141,11 @@ def run_job(job: Job) -> dict:
             "episode": env.unwrapped.episode,
             "wall_s": time.perf_counter() - start,
             "worker_pid": os.getpid(),
+            "rerun_recording": recording,
         }
     finally:
+        if log is not None:
+            log.close()
         env.close()
 
 

@@ -144,3 +144,19 @@ def test_presets_mirror_the_paper():
     assert [c.exposure_s for c in blur] == [0.1, 0.2, 0.3, 0.4, 0.5, 1.0]
     assert all(abs(c.lux * c.exposure_s - 2.0) < 1e-9 for c in blur)  # brightness of 200 lux x 10 ms
     assert len(get_preset("windows").variants) == 6 and len(get_preset("representations").variants) == 4
+
+
+def test_rerun_dir_saves_one_recording_per_episode_or_per_failure(tmp_path):
+    from rerun.chunk import RrdReader  # noqa: F401  (the recording must be readable by Rerun)
+
+    out, rrd = tmp_path / "run", tmp_path / "rrd"
+    result = run_sweep(TINY, ["scripted_expert"], out, configs=[0], env_kwargs=SMALL, executor="inprocess",
+                       progress=False, rerun_dir=str(rrd))
+    files = sorted(rrd.glob("*.rrd"))
+    assert len(files) == 2 and all(f.stat().st_size > 10_000 for f in files)
+    assert sorted(r["rerun_recording"] for r in result["records"]) == [str(f) for f in files]
+    only_failed = run_sweep(TINY, ["scripted_expert"], tmp_path / "run2", configs=[0], env_kwargs=SMALL,
+                            executor="inprocess", progress=False, rerun_dir=str(tmp_path / "rrd2"),
+                            rerun_failed_only=True)
+    assert all(r["is_success"] for r in only_failed["records"])
+    assert not list((tmp_path / "rrd2").glob("*.rrd"))  # every episode succeeded: nothing kept
