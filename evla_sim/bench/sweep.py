@@ -131,6 +131,8 @@ def run_job(job: Job, rerun_dir: str | None = None, rerun_failed_only: bool = Fa
             "job": job.to_dict(),
             "env_id": job.task,
             "env_kwargs": job.full_env_kwargs,
+            "seed": job.seed,
+            "options": options,
             "recipe_sha256": recipe.sha256,
             "score": float(info["score"]),
             "is_success": bool(info["is_success"]),

@@ -11,8 +11,8 @@ Usage::
     evla-view --env EVLA/Sorting-v0 --env-kwargs '{"exposure_s": 0.1}' --max-steps 300 --save s.rrd
 
 An episode spec file is JSON with ``env_id`` and optionally ``env_kwargs``, ``seed`` and
-``options`` -- e.g. one entry of the ``"episodes"`` list that ``evla-bench expert --json``
-writes. ``--config I`` is the reset option ``{"config": I}`` (one of the task's fixed evaluation
+``options`` -- e.g. one line of the ``results.jsonl`` that ``evla-bench run`` / ``expert``
+write (one episode record each). ``--config I`` is the reset option ``{"config": I}`` (one of the task's fixed evaluation
 configurations); without it the seed draws a random spawn. ``--lux`` overrides ``env_kwargs``.
 
 Opening a viewer runs ``python -m rerun`` (the viewer bundled with rerun-sdk); ``--save`` never

@@ -548,7 +548,7 @@ def log_episode_to_rrd(
     ``policy``: ``obs -> action`` (its ``reset()`` is called after ``env.reset`` when it has
     one); None runs the task's scripted expert. The episode ends at success (terminated), the
     env's time limit (truncated) or after ``max_steps`` steps. The fields mirror
-    ``evla_sim.bench.expert_eval.ExpertEpisode`` (env id, kwargs, seed, reset options).
+    the episode records of ``evla-bench run`` (env id, kwargs, seed, reset options).
     Returns ``{"path", "steps", "score", "is_success", "stages"}``.
     """
     import gymnasium as gym

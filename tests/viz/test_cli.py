@@ -102,3 +102,20 @@ def test_help_is_the_usage_page():
     out = subprocess.run([sys.executable, "-m", "evla_sim.viz.cli", "--help"], capture_output=True, text=True,
                          check=True).stdout
     assert "evla-view episode.rrd" in out and "--save FILE.rrd" in out
+
+
+def test_evla_view_picks_a_headless_gl_backend_itself(tmp_path):
+    """Run as users do, without MUJOCO_GL set: the entry point must choose it before MuJoCo loads."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    spec = tmp_path / "episode.json"
+    spec.write_text(json.dumps({"env_id": "EVLA/PickPlace-v0", "env_kwargs": {"width": 86, "height": 64},
+                                "seed": 0, "options": {"config": 0}}))
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    out = subprocess.run([sys.executable, "-m", "evla_sim.viz.cli", str(spec), "--max-steps", "3",
+                          "--save", str(tmp_path / "ep.rrd")], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert (tmp_path / "ep.rrd").stat().st_size > 0
