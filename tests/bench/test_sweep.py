@@ -147,7 +147,7 @@ def test_presets_mirror_the_paper():
 
 
 def test_rerun_dir_saves_one_recording_per_episode_or_per_failure(tmp_path):
-    from rerun.chunk import RrdReader  # noqa: F401  (the recording must be readable by Rerun)
+    from tests.viz.rrd import read_rrd
 
     out, rrd = tmp_path / "run", tmp_path / "rrd"
     result = run_sweep(TINY, ["scripted_expert"], out, configs=[0], env_kwargs=SMALL, executor="inprocess",
@@ -155,6 +155,9 @@ def test_rerun_dir_saves_one_recording_per_episode_or_per_failure(tmp_path):
     files = sorted(rrd.glob("*.rrd"))
     assert len(files) == 2 and all(f.stat().st_size > 10_000 for f in files)
     assert sorted(r["rerun_recording"] for r in result["records"]) == [str(f) for f in files]
+    for record in result["records"]:  # Rerun's own reader sees the episode's final score
+        score = read_rrd(record["rerun_recording"])["/task/score"].series("Scalars:scalars")
+        assert score[-1][0] == record["score"]
     only_failed = run_sweep(TINY, ["scripted_expert"], tmp_path / "run2", configs=[0], env_kwargs=SMALL,
                             executor="inprocess", progress=False, rerun_dir=str(tmp_path / "rrd2"),
                             rerun_failed_only=True)

@@ -8,7 +8,8 @@ import pytest
 
 import evla_sim  # noqa: F401
 from evla_sim.experts import for_env
-from evla_sim.sim import so100
+
+from .helpers import servo_targets
 
 SMALL = {"width": 86, "height": 64}
 
@@ -22,10 +23,6 @@ def hold(obs):
     return obs["state"].copy()
 
 
-def servo_targets(env):
-    """The action that keeps the servos' current targets: the arm stays exactly still."""
-    u = env.unwrapped
-    return so100.radians_to_lerobot(u.data.ctrl[u._act], u._limits).astype(np.float32)
 
 
 def test_image_brightness_rises_with_lux():

@@ -7,7 +7,9 @@ import pytest
 
 import evla_sim  # noqa: F401
 from evla_sim.experts import SortingExpert, for_env
-from evla_sim.sim import scene, so100
+from evla_sim.sim import scene
+
+from .helpers import servo_targets
 
 ID = "EVLA/Sorting-v0"
 SMALL = {"width": 86, "height": 64, "max_renders_per_step": 2}
@@ -22,12 +24,6 @@ def env():
     e.close()
 
 
-def still(env):
-    """The action that keeps the servos' current targets: the arm stays still."""
-    u = env.unwrapped
-    return so100.radians_to_lerobot(u.data.ctrl[u._act], u._limits).astype(np.float32)
-
-
 def place(env, cube, xy, z_above_table_m=CUBE_HALF_M + 0.001, yaw=0.0):
     u = env.unwrapped
     h = u.task_spec.table_height_m
@@ -38,7 +34,7 @@ def place(env, cube, xy, z_above_table_m=CUBE_HALF_M + 0.001, yaw=0.0):
 def settle(env, n_steps=15):
     info = None
     for _ in range(n_steps):
-        _, _, terminated, _, info = env.step(still(env))
+        _, _, terminated, _, info = env.step(servo_targets(env))
         if terminated:
             break
     return info

@@ -7,7 +7,9 @@ import pytest
 
 import evla_sim  # noqa: F401
 from evla_sim.experts import StackingExpert, for_env
-from evla_sim.sim import scene, so100
+from evla_sim.sim import scene
+
+from .helpers import servo_targets
 
 ID = "EVLA/Stacking-v0"
 SMALL = {"width": 86, "height": 64, "max_renders_per_step": 2}
@@ -20,11 +22,6 @@ def env():
     e = gym.make(ID, **SMALL)
     yield e
     e.close()
-
-
-def still(env):
-    u = env.unwrapped
-    return so100.radians_to_lerobot(u.data.ctrl[u._act], u._limits).astype(np.float32)
 
 
 def place(env, cube, xyz_above_table_m, yaw=0.0, velocity_m_s=None):
@@ -53,7 +50,7 @@ def test_a_stack_counts_only_after_standing_for_half_a_second(env):
     stack_by_hand(env)
     flags = []
     for _ in range(HOLD_STEPS + 10):
-        _, _, terminated, _, info = env.step(still(env))
+        _, _, terminated, _, info = env.step(servo_targets(env))
         flags.append(info["stages"]["stacked"])
         if terminated:
             break
@@ -66,14 +63,14 @@ def test_a_stack_that_topples_before_half_a_second_earns_nothing(env):
     env.reset(seed=0, options={"config": 0})
     stack_by_hand(env)
     for _ in range(HOLD_STEPS // 2):
-        _, _, _, _, info = env.step(still(env))
+        _, _, _, _, info = env.step(servo_targets(env))
     assert not info["stages"]["stacked"]
     # knocked off: slides off the bottom cube sideways
     red = env.unwrapped.data.body("red_cube").xpos.copy()
     place(env, "red_cube", (red[0], red[1], red[2] - env.unwrapped.task_spec.table_height_m),
           velocity_m_s=(0.0, 0.6, 0.0))
     for _ in range(2 * HOLD_STEPS):
-        _, _, _, _, info = env.step(still(env))
+        _, _, _, _, info = env.step(servo_targets(env))
     assert env.unwrapped.data.body("red_cube").xpos[2] < env.unwrapped.task_spec.table_height_m + 2 * HALF_M
     assert info["stages"] == {"picked": False, "stacked": False} and info["score"] == 0.0
 
@@ -93,7 +90,7 @@ def test_a_toppled_stack_keeps_the_pick_credit_but_not_the_stack(env):
     place(env, "red_cube", (red[0], red[1], red[2] - env.unwrapped.task_spec.table_height_m + 0.002),
           velocity_m_s=(0.5, 0.0, 0.0))  # the stack topples
     for _ in range(3 * HOLD_STEPS):
-        obs, _, _, _, info = env.step(still(env))
+        obs, _, _, _, info = env.step(servo_targets(env))
     assert info["stages"] == {"picked": True, "stacked": False} and info["score"] == 0.5
 
 
@@ -119,7 +116,7 @@ def test_red_cube_next_to_the_green_one_is_not_stacked(env):
     green = env.unwrapped.data.body("green_cube").xpos
     place(env, "red_cube", (green[0] + 0.03, green[1], HALF_M + 0.0005))
     for _ in range(HOLD_STEPS + 5):
-        _, _, _, _, info = env.step(still(env))
+        _, _, _, _, info = env.step(servo_targets(env))
     assert info["score"] == 0.0
 
 
@@ -127,7 +124,7 @@ def test_reset_clears_the_stack_timer(env):
     env.reset(seed=0, options={"config": 0})
     stack_by_hand(env)
     for _ in range(HOLD_STEPS - 3):
-        env.step(still(env))
+        env.step(servo_targets(env))
     assert env.unwrapped._on_since_step is not None
     env.reset(seed=0, options={"config": 0})
     assert env.unwrapped._on_since_step is None

@@ -1,7 +1,5 @@
 """Physical properties of the DVS events: polarity, thresholds, timing, refractory, noise."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 
