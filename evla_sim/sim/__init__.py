@@ -1,13 +1,15 @@
 """MuJoCo side of evla-sim: the SO100 model, tabletop scenes, IK, stage predicates, poses.
 
 Modules:
-    paths   -- `asset_path`, `task_path`: the data folders (source checkout or installed).
+    paths   -- `asset_path`, `task_path`, `data_dir`: the data folders (checkout or wheel).
     so100   -- joint names, limits from the model, LeRobot unit conversion, element names.
     scene   -- `build_scene(cubes, cups)` composes arm + table + objects with `MjSpec`.
     ik      -- damped-least-squares IK for the `tcp` site.
-    stages  -- `cube_lifted`, `cube_between_fingers`, `cube_in_cup` (feed `evaluate()`).
+    stages  -- `cube_lifted`, `cube_between_fingers`, `cube_in_cup`, `cube_in_any_cup`,
+               `cube_on_cube`, `touching_bodies` (they feed the tasks' `evaluate()`).
+    camera  -- `WristCamera` (lazy renderer, linear radiance), `RenderSchedule` (adaptive rate).
     poses   -- `sample_arm_pose`: random collision-free arm poses near home.
-No rendering happens here; nothing touches `MUJOCO_GL`.
+Nothing here touches `MUJOCO_GL`; the camera creates its renderer on the first render.
 """
 
 from evla_sim.sim.paths import asset_path, task_path
