@@ -225,6 +225,9 @@ def execute(jobs: list[Job], executor: str, on_result: Callable[[dict], None], w
 
 
 def _execute_pool(jobs, on_result, workers, retries, runner) -> None:
+    """A spawn-context process pool. When a worker dies the pool breaks and every job in flight
+    fails with it: each of those is charged one attempt (the culprit cannot be told apart), the
+    pool is rebuilt, and the jobs not yet finished run again."""
     import multiprocessing
 
     attempts = {job.key: 0 for job in jobs}
@@ -233,13 +236,15 @@ def _execute_pool(jobs, on_result, workers, retries, runner) -> None:
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
         futures = {pool.submit(runner, job): job for job in queue}
         queue = []
+        handled: set = set()
         broken = False
         try:
             pending = set(futures)
-            while pending:
+            while pending and not broken:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
                     job = futures[future]
+                    handled.add(future)
                     try:
                         on_result(future.result())
                         continue
@@ -253,13 +258,15 @@ def _execute_pool(jobs, on_result, workers, retries, runner) -> None:
                         on_result(_failure(job, error, attempts[job.key]))
                     else:
                         queue.append(job)
-                if broken:
-                    break  # the pool is unusable: restart it with what is left
         finally:
-            if broken:
+            if broken:  # every unhandled job goes round again (it may have been the one running)
                 for future, job in futures.items():
-                    if not future.done() and job not in queue:
-                        queue.append(job)
+                    if future not in handled:
+                        handled.add(future)
+                        if future.done() and future.exception() is None:
+                            on_result(future.result())
+                        else:
+                            queue.append(job)
             pool.shutdown(wait=not broken, cancel_futures=True)
 
 

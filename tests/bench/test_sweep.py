@@ -63,6 +63,15 @@ def dying_runner(job):
     os._exit(3)  # the worker process dies without a word
 
 
+def dies_once_at_200_lux(job):
+    """The worker running the 200 lux job dies the first time; everything else runs normally."""
+    marker = os.path.join(os.environ["EVLA_TEST_MARKERS"], "died")
+    if job.condition.lux == 200.0 and not os.path.exists(marker):
+        open(marker, "w").close()
+        os._exit(3)
+    return run_job(job)
+
+
 @pytest.mark.parametrize("executor", ["inprocess", "pool"])
 def test_a_failed_episode_is_retried(executor, tmp_path, monkeypatch):
     monkeypatch.setenv("EVLA_TEST_MARKERS", str(tmp_path))
@@ -81,6 +90,14 @@ def test_an_episode_that_keeps_failing_is_reported_not_dropped(executor, runner,
     records = collect(executor, jobs, retries=2, runner=runner, workers=1)
     (record,) = records.values()
     assert record["status"] == "failed" and record["attempts"] == 3 and message in record["error"]
+
+
+def test_a_dying_worker_loses_no_other_episode(tmp_path, monkeypatch):
+    monkeypatch.setenv("EVLA_TEST_MARKERS", str(tmp_path))
+    jobs = plan_jobs(TINY, ["scripted_expert"], configs=[0, 1], env_kwargs=SMALL)
+    records = collect("pool", jobs, retries=1, runner=dies_once_at_200_lux, workers=2)
+    assert set(records) == {j.key for j in jobs}
+    assert all(r["status"] == "ok" and r["score"] == 1.0 for r in records.values())
 
 
 def test_a_killed_run_resumes_without_losing_or_double_counting(tmp_path):
