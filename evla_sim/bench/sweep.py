@@ -270,6 +270,11 @@ def _execute_pool(jobs, on_result, workers, retries, runner) -> None:
             pool.shutdown(wait=not broken, cancel_futures=True)
 
 
+def _call(runner: Callable[[Job], dict], job: Job) -> dict:
+    """A plain function for Ray to wrap (``runner`` may be a ``functools.partial``)."""
+    return runner(job)
+
+
 def _execute_ray(jobs, on_result, workers, address, retries, runner) -> None:
     try:
         import ray
@@ -285,8 +290,8 @@ def _execute_ray(jobs, on_result, workers, address, retries, runner) -> None:
         started_here = True
     try:
         # Ray retries a crashed worker (max_retries) and an exception (retry_exceptions) itself
-        remote = ray.remote(max_retries=retries, retry_exceptions=True)(runner)
-        refs = {remote.remote(job): job for job in jobs}
+        remote = ray.remote(max_retries=retries, retry_exceptions=True)(_call)
+        refs = {remote.remote(runner, job): job for job in jobs}
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
