@@ -30,17 +30,11 @@ from pathlib import Path
 
 
 def _write_json_atomic(path: Path, payload: dict) -> None:
-    """Write JSON so that a kill never leaves a torn file: temp file in the same folder + rename."""
+    """Write JSON so that a kill never leaves a torn file (see ``sweep.write_atomic``)."""
+    from evla_sim.bench.sweep import write_atomic
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(payload, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, (json.dumps(payload, indent=2) + "\n").encode())
 
 
 def _sensors(args: argparse.Namespace) -> int:
@@ -82,7 +76,7 @@ def _expert(args: argparse.Namespace) -> int:
           + (f"{result['episodes_per_hour']:.0f} episodes/hour on {result['workers'] or os.cpu_count()} worker(s)"
              if result["episodes_per_hour"] else "nothing left to run"))
     if args.json:
-        shutil.copyfile(out / "results.json", args.json)
+        _write_json_atomic(Path(args.json), result)
         print(f"wrote {args.json}")
     if not args.out:
         shutil.rmtree(out, ignore_errors=True)
