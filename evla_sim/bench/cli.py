@@ -152,11 +152,9 @@ def _speed(args: argparse.Namespace) -> int:
 
 
 def _check_task(value: str) -> str:
-    import gymnasium as gym
+    from evla_sim.envs import registered_ids
 
-    import evla_sim  # noqa: F401
-
-    known = sorted(i for i in gym.registry if i.startswith("EVLA/"))
+    known = registered_ids()
     if value not in known:
         raise argparse.ArgumentTypeError(f"unknown task {value!r}; known: {', '.join(known)}")
     return value

@@ -57,7 +57,7 @@ def run(cfg: EnvBenchConfig, progress: bool = True) -> dict:
     import gymnasium as gym
 
     import evla_sim  # noqa: F401
-    from evla_sim.envs.tabletop import SUBSTEPS_PER_CONTROL
+    from evla_sim.envs.tabletop import render_substeps
     from evla_sim.sim import so100
 
     env = gym.make(cfg.env_id, lux=cfg.lux).unwrapped  # no wrappers: the pipeline itself
@@ -78,8 +78,7 @@ def run(cfg: EnvBenchConfig, progress: bool = True) -> dict:
             step_s.append(time.perf_counter() - start)
             n = info["renders"]
             renders.append(n)
-            picks = [round((i + 1) * SUBSTEPS_PER_CONTROL / n) - 1 for i in range(n)]
-            traces.append(env._qpos_trace[picks].copy())
+            traces.append(env._qpos_trace[[s - 1 for s in render_substeps(n)]].copy())
             if k + 1 in (100, 500, 1000) or k + 1 == cfg.steps:
                 rss[str(k + 1)] = round(_rss_mb(), 1)
             bar.update()

@@ -92,6 +92,7 @@ def run_job(job: Job, rerun_dir: str | None = None, rerun_failed_only: bool = Fa
     import gymnasium as gym
 
     import evla_sim  # noqa: F401  (registers the ids in fresh workers)
+    from evla_sim.envs import CONTROL_HZ
     from evla_sim.policies import load_recipe, make_policy
 
     start = time.perf_counter()
@@ -138,7 +139,7 @@ def run_job(job: Job, rerun_dir: str | None = None, rerun_failed_only: bool = Fa
             "is_success": bool(info["is_success"]),
             "stages": dict(info["stages"]),
             "steps": steps,
-            "sim_time_s": steps / 30.0,
+            "sim_time_s": steps / CONTROL_HZ,
             "events": events,
             "episode": env.unwrapped.episode,
             "wall_s": time.perf_counter() - start,

@@ -19,3 +19,8 @@ ENVS = {
 for env_id, (entry_point, time_limit_s) in ENVS.items():
     if env_id not in registry:
         register(id=env_id, entry_point=entry_point, max_episode_steps=round(time_limit_s * CONTROL_HZ))
+
+
+def registered_ids() -> list[str]:
+    """Every registered EVLA/* id, sorted (ours and any a user registered under EVLA/)."""
+    return sorted(i for i in registry if i.startswith("EVLA/"))

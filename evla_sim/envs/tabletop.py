@@ -26,16 +26,22 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from evla_sim.envs import CONTROL_HZ
 from evla_sim.envs.spaces import EventArray, EventSpace
 from evla_sim.events.types import empty_events
 from evla_sim.sensors import ApsConfig, Davis346, Davis346Config, DvsConfig
 from evla_sim.sim import so100
 from evla_sim.sim.camera import RenderSchedule, WristCamera, rotation_angle_rad
 
-CONTROL_HZ = 30
 SUBSTEPS_PER_CONTROL = 17
 SETTLE_STEPS = 100
 """Physics steps run at reset with the arm held at its initial pose (0.2 s)."""
+
+
+def render_substeps(n_renders: int) -> list[int]:
+    """Which of a control step's physics substeps (1-based) the step's ``n_renders`` renders show:
+    evenly spread, the last one always the step's end."""
+    return [round((i + 1) * SUBSTEPS_PER_CONTROL / n_renders) for i in range(n_renders)]
 
 
 def sensor_config(
@@ -276,7 +282,7 @@ class TabletopEnv(gym.Env):
         order: the output is the same as feeding sequentially.
         """
         n = self.schedule.renders(self._motion_px(self.data.qpos))
-        substeps = [round((i + 1) * SUBSTEPS_PER_CONTROL / n) for i in range(n)]
+        substeps = render_substeps(n)
         if self._sensor_thread is None:
             self._sensor_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="evla-sensor")
         pending = []

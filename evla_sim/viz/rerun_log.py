@@ -304,7 +304,7 @@ class RolloutLogger:
     def _eye(self) -> tuple | None:
         """A 3D view from behind and above the arm, looking at the middle of the workspace."""
         m, d = self.env.model, self.env.data
-        root = mujoco_body_id(m, so100.ROBOT_ROOT_BODY)
+        root = int(m.body(so100.ROBOT_ROOT_BODY).id)
         objects = [batch_poses(b, d)[0] for b in self.batches if b.group == "objects"]
         if root < 0 or not objects:
             return None
@@ -507,12 +507,6 @@ class _Column:
         return self.archetype.columns(**data).partition(self.lengths)
 
 
-def mujoco_body_id(model, name: str) -> int:
-    import mujoco
-
-    return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name))
-
-
 def _jpeg(image: np.ndarray, quality: int) -> bytes:
     """An (H, W, 3) RGB uint8 image as JPEG bytes (OpenCV's encoder: about twice as fast as
     ``rr.Image(...).compress()``, which goes through PIL)."""
@@ -524,11 +518,9 @@ def _jpeg(image: np.ndarray, quality: int) -> bytes:
 
 def check_env_id(env_id: str) -> None:
     """Raise ValueError naming ``env_id`` unless it is a registered EVLA/* id."""
-    import gymnasium as gym
+    from evla_sim.envs import registered_ids
 
-    import evla_sim  # noqa: F401  (registers EVLA/*)
-
-    known = sorted(i for i in gym.registry if i.startswith("EVLA/"))
+    known = registered_ids()
     if env_id not in known:
         raise ValueError(f"unknown env id {env_id!r}; registered EVLA ids: {known}")
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import evla_sim  # noqa: F401  (registers the ids)
+from evla_sim.envs import registered_ids
 
-ENV_IDS = sorted(i for i in gym.registry if i.startswith("EVLA/"))
+ENV_IDS = registered_ids()
 SMALL = {"width": 86, "height": 64}  # renders 16x faster; the checklist does not need 346x260
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import evla_sim  # noqa: F401
+from evla_sim.envs import registered_ids
 from evla_sim.events import EventBuffer, RecentCount, count_frame, to_uint8
 from evla_sim.experts import for_env
 from evla_sim.viz import LoggerConfig, RolloutLogger, log_episode_to_rrd
@@ -201,7 +202,7 @@ def test_capsule_reference_point_is_its_bottom_end():
     env.close()
 
 
-@pytest.mark.parametrize("env_id", sorted(i for i in gym.registry if i.startswith("EVLA/")))
+@pytest.mark.parametrize("env_id", registered_ids())
 def test_every_env_logs_its_own_stages(env_id, tmp_path):
     path = tmp_path / "ep.rrd"
     out = log_episode_to_rrd(path, env_id, SMALL, seed=1, max_steps=3)
