@@ -30,8 +30,8 @@ from pathlib import Path
 
 
 def _write_json_atomic(path: Path, payload: dict) -> None:
-    """Write JSON so that a kill never leaves a torn file (see ``sweep.write_atomic``)."""
-    from evla_sim.bench.sweep import write_atomic
+    """Write JSON so that a kill never leaves a torn file (see ``evla_sim.records.write_atomic``)."""
+    from evla_sim.records import write_atomic
 
     path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, (json.dumps(payload, indent=2) + "\n").encode())

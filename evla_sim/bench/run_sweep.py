@@ -12,7 +12,8 @@ from tqdm.auto import tqdm
 from evla_sim.bench import report
 from evla_sim.bench.context import run_context
 from evla_sim.bench.presets import Preset
-from evla_sim.bench.sweep import ResultsFile, execute, plan_jobs, run_job, write_atomic
+from evla_sim.bench.sweep import execute, plan_jobs, run_job
+from evla_sim.records import ResultsFile, write_atomic
 
 
 def run_sweep(preset: Preset, policies: list[str], out_dir: Path, *, tasks=None, configs=None, seeds=(0,),

@@ -12,7 +12,6 @@ the same jobs give the same results on every executor.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import time
 import traceback
@@ -158,51 +157,6 @@ def _failure(job: Job, error: BaseException | str, attempts: int) -> dict:
             "env_kwargs": job.full_env_kwargs, "error": text, "attempts": attempts}
 
 
-class ResultsFile:
-    """The append-only JSONL results of one sweep (one record per finished job)."""
-
-    def __init__(self, path: Path):
-        self.path = Path(path)
-
-    def load(self, repair: bool = False) -> dict[str, dict]:
-        """Records by job key. A torn last line (a kill mid-write) is dropped, and with
-        ``repair`` removed from the file; any other unreadable line is an error naming it."""
-        if not self.path.exists():
-            return {}
-        raw = self.path.read_bytes()
-        lines = raw.split(b"\n")
-        records: dict[str, dict] = {}
-        torn = False
-        for number, line in enumerate(lines, start=1):
-            if not line.strip():
-                continue
-            try:
-                record = json.loads(line)
-                key, status = record["key"], record["status"]
-            except (json.JSONDecodeError, KeyError, TypeError) as err:
-                if number == len(lines) and not raw.endswith(b"\n"):
-                    torn = True
-                    continue
-                raise ValueError(f"malformed results file {self.path}, line {number}: {err!r}") from err
-            if status not in ("ok", "failed"):
-                raise ValueError(f"malformed results file {self.path}, line {number}: status {status!r}")
-            if key in records:
-                raise ValueError(f"results file {self.path} has job {key!r} twice (line {number})")
-            records[key] = record
-        if torn and repair:
-            keep = raw[: raw.rfind(b"\n") + 1]
-            tmp = self.path.with_suffix(".jsonl.tmp")
-            tmp.write_bytes(keep)
-            os.replace(tmp, self.path)
-        return records
-
-    def append(self, record: dict) -> None:
-        with open(self.path, "a") as f:
-            f.write(json.dumps(record) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-
-
 def execute(jobs: list[Job], executor: str, on_result: Callable[[dict], None], workers: int | None = None,
             address: str | None = None, retries: int = 1, runner: Callable[[Job], dict] = run_job) -> None:
     """Run ``jobs`` on ``executor``, calling ``on_result(record)`` in the driver as each ends."""
@@ -307,11 +261,3 @@ def _execute_ray(jobs, on_result, workers, address, retries, runner) -> None:
             ray.shutdown()
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write a whole file so that readers see the old or the new one, never a torn one."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)

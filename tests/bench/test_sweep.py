@@ -8,7 +8,8 @@ import pytest
 
 from evla_sim.bench.presets import Condition, Preset, get_preset
 from evla_sim.bench.run_sweep import run_sweep
-from evla_sim.bench.sweep import ResultsFile, execute, plan_jobs, run_job
+from evla_sim.bench.sweep import execute, plan_jobs, run_job
+from evla_sim.records import ResultsFile
 
 SMALL = {"width": 86, "height": 64}
 TINY = Preset("tiny", "two lux levels", (Condition("200 lux", 200.0), Condition("20 lux", 20.0)))

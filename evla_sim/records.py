@@ -1,0 +1,69 @@
+"""Crash-safe files: an append-only JSONL record log and whole-file atomic writes.
+
+Used by the sweep runner (``results.jsonl``) and the dataset recorder (its episode journal): a
+process killed at any instant leaves either the old or the new content, plus at most one torn
+last JSONL line, which :meth:`ResultsFile.load` drops.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+
+class ResultsFile:
+    """An append-only JSONL file of records, each with a unique ``"key"`` and a ``"status"`` of
+    ``"ok"`` or ``"failed"`` (a sweep: one per finished job; a recording: one per episode attempt).
+    Each :meth:`append` is flushed and fsynced before it returns."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def load(self, repair: bool = False) -> dict[str, dict]:
+        """Records by job key. A torn last line (a kill mid-write) is dropped, and with
+        ``repair`` removed from the file; any other unreadable line is an error naming it."""
+        if not self.path.exists():
+            return {}
+        raw = self.path.read_bytes()
+        lines = raw.split(b"\n")
+        records: dict[str, dict] = {}
+        torn = False
+        for number, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue
+            try:
+                record = json.loads(line)
+                key, status = record["key"], record["status"]
+            except (json.JSONDecodeError, KeyError, TypeError) as err:
+                if number == len(lines) and not raw.endswith(b"\n"):
+                    torn = True
+                    continue
+                raise ValueError(f"malformed results file {self.path}, line {number}: {err!r}") from err
+            if status not in ("ok", "failed"):
+                raise ValueError(f"malformed results file {self.path}, line {number}: status {status!r}")
+            if key in records:
+                raise ValueError(f"results file {self.path} has job {key!r} twice (line {number})")
+            records[key] = record
+        if torn and repair:
+            keep = raw[: raw.rfind(b"\n") + 1]
+            tmp = self.path.with_suffix(".jsonl.tmp")
+            tmp.write_bytes(keep)
+            os.replace(tmp, self.path)
+        return records
+
+    def append(self, record: dict) -> None:
+        with open(self.path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write a whole file so that readers see the old or the new one, never a torn one."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)

@@ -1,0 +1,227 @@
+"""evla-record end to end: a small dataset recorded through the full env and read back with
+LeRobot (delta_timestamps, a DataLoader batch), raw events replayed exactly, metadata, errors,
+resume, discarded failures and an interrupted save rolled back."""
+
+import json
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import evla_sim  # noqa: F401  (registers EVLA/*)
+from evla_sim.data import (
+    ACTION_KEY, EVENT_FRAME_KEY, EVENTS_INDEX_KEY, FPS, IMAGE_KEY, MOTOR_NAMES, STATE_KEY, EventStore,
+    Recorder, RecordingError, RecordingSettings, paper_mix, read_episode_events,
+)
+from evla_sim.data.commit import EpisodeCommit
+from evla_sim.events import EventBuffer, RecentCount, count_frame, to_uint8
+
+TASK = "EVLA/PickPlace-v0"
+REPO = "evla-sim/test"
+
+
+def _lerobot_dataset(root, **kwargs):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset(REPO, root=root, **kwargs)
+
+
+def _journal(root):
+    lines = (root / "meta" / "evla_sim" / "episodes.jsonl").read_text().splitlines()
+    return [json.loads(line) for line in lines]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """Two Pick-Place demonstrations: home pose at 200 lux, random pose at 40 lux."""
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("rec") / "demos"
+    slots = paper_mix([TASK], lux=(200.0, 40.0), episodes_per_lux=1, recovery_episodes=0)
+    slots[1] = type(slots[1])(TASK, 40.0, "random", "demo", 0)
+    report = Recorder(root, RecordingSettings(), repo_id=REPO).record(slots, progress=False)
+    return root, slots, report
+
+
+def test_dataset_reads_back_through_lerobot(recorded):
+    root, slots, report = recorded
+    assert report.total_episodes == 2 and report.tasks[TASK].saved == 2 and report.tasks[TASK].failed_attempts == 0
+    delta = {ACTION_KEY: [i / FPS for i in range(4)], EVENT_FRAME_KEY: [-1 / FPS, 0.0], STATE_KEY: [-1 / FPS, 0.0]}
+    ds = _lerobot_dataset(root, delta_timestamps=delta)
+    assert ds.num_episodes == 2 and len(ds) == report.total_frames == sum(r["frames"] for r in _journal(root))
+    assert ds.fps == FPS and ds.meta.robot_type == "so100_follower"
+    assert ds.meta.features[STATE_KEY]["names"] == list(MOTOR_NAMES) == ds.meta.features[ACTION_KEY]["names"]
+    assert ds.meta.features[IMAGE_KEY]["dtype"] == "video" and ds.meta.features[EVENT_FRAME_KEY]["dtype"] == "image"
+
+    item = ds[0]  # first frame: the chunk's past is padding
+    assert item[ACTION_KEY].shape == (4, 6) and item[EVENT_FRAME_KEY].shape == (2, 3, 260, 346)
+    assert item[f"{STATE_KEY}_is_pad"].tolist() == [True, False]
+    assert item["task"].startswith("Pick up the") and item["task"].endswith("place it in the cup.")
+    last = ds[ds.meta.episodes[0]["dataset_to_index"] - 1]  # the chunk runs past the episode's end
+    assert last[f"{ACTION_KEY}_is_pad"].tolist() == [False, True, True, True]
+
+    loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=True, num_workers=0,
+                                         generator=torch.Generator().manual_seed(0))
+    batch = next(iter(loader))
+    assert batch[IMAGE_KEY].shape == (4, 3, 260, 346) and batch[ACTION_KEY].shape == (4, 4, 6)
+    assert batch[EVENTS_INDEX_KEY].shape == (4, 2) and len(batch["task"]) == 4
+    assert batch[IMAGE_KEY].dtype == torch.float32 and 0.0 <= float(batch[IMAGE_KEY].min()) <= float(batch[IMAGE_KEY].max()) <= 1.0
+
+
+def test_replay_reproduces_raw_events_states_and_event_frames(recorded):
+    """Re-running each episode from its journal seed with the dataset's actions gives back the
+    stored raw events and states exactly; the stored event frames are the paper's count frame of
+    the newest 2000 stored events at each frame's time (so frames, index and file agree)."""
+    root, _, _ = recorded
+    ds = _lerobot_dataset(root)
+    store = EventStore(root)
+    for record in [r for r in _journal(root) if r["status"] == "ok"]:
+        episode = record["episode_index"]
+        meta = ds.meta.episodes[episode]
+        start, stop = meta["dataset_from_index"], meta["dataset_to_index"]
+        events = read_episode_events(root, episode)
+        env = gym.make(record["task"], **record["env_kwargs"])
+        obs, info = env.reset(seed=record["seed"], options=record["reset_options"])
+        assert env.unwrapped.episode["objects"] == record["episode"]["objects"]
+        buffer, window = EventBuffer([RecentCount(2000)]), RecentCount(2000)
+        for i in range(start, stop):
+            item = ds.hf_dataset[i]
+            a, b = (int(v) for v in item[EVENTS_INDEX_KEY])
+            assert np.array_equal(np.asarray(obs["events"]), events[a:b])
+            assert np.array_equal(np.asarray(item[STATE_KEY], dtype=np.float32), obs["state"])
+            buffer.append(np.asarray(events[a:b]))
+            expected = to_uint8(count_frame(buffer.select(window, info["t_us"]), 260, 346, bayer=True))
+            stored = np.rint(np.asarray(item[EVENT_FRAME_KEY]).transpose(1, 2, 0) * 255.0).astype(np.uint8)
+            assert np.array_equal(stored, expected), f"event frame {i - start} of episode {episode}"
+            obs, _, terminated, truncated, info = env.step(np.asarray(item[ACTION_KEY], dtype=np.float32))
+        assert b == events.size and info["is_success"] and terminated  # the episode ends at success
+        assert store.until_item({"episode_index": episode, EVENTS_INDEX_KEY: [a, b]}).size == events.size
+        env.close()
+        assert events.size > 10_000  # the moving arm makes events at 200 and at 40 lux
+
+
+def test_aps_video_matches_the_observation(recorded):
+    """The lossy AV1 video keeps the APS frame: mean absolute error under 3 of 255."""
+    root, _, _ = recorded
+    ds = _lerobot_dataset(root)
+    record = _journal(root)[0]
+    env = gym.make(record["task"], **record["env_kwargs"])
+    obs, _ = env.reset(seed=record["seed"], options=record["reset_options"])
+    for i in range(20):
+        obs, *_ = env.step(np.asarray(ds.hf_dataset[i][ACTION_KEY], dtype=np.float32))
+    decoded = (ds[20][IMAGE_KEY].permute(1, 2, 0).numpy() * 255.0)
+    assert np.abs(decoded - obs["image"]).mean() < 3.0
+    env.close()
+
+
+def test_metadata_holds_env_spec_sensor_and_window(recorded):
+    root, _, _ = recorded
+    meta = json.loads((root / "meta" / "evla_sim" / "recording.json").read_text())
+    spec = meta["env_specs"][TASK]
+    assert spec["id"] == TASK and spec["max_episode_steps"] == 1800
+    assert meta["event_frame"] == {"window": "recent_count", "window_size": 2000, "representation": "count",
+                                   "demosaic": True, "normalisation": "min-max"}
+    assert meta["sensor"]["width"] == 346 and meta["sensor"]["aps"]["exposure_s"] == 0.010
+    assert meta["sensor"]["dvs"]["refractory_us"] > 0
+    assert meta["settings"] == RecordingSettings().to_dict()
+    records = _journal(root)
+    assert [r["lux"] for r in records] == [200.0, 40.0]
+    assert [r["reset_options"]["random_arm_pose"] for r in records] == [False, True]
+    # the stored spec plus an episode's kwargs make the same env
+    env = gym.make(spec["id"], **records[1]["env_kwargs"])
+    assert env.unwrapped.lux == 40.0 and env.spec.max_episode_steps == spec["max_episode_steps"]
+    env.close()
+
+
+def test_existing_dataset_without_resume_and_bad_paths_are_clear_errors(recorded, tmp_path):
+    root, _, _ = recorded
+    with pytest.raises(RecordingError, match=r"already holds an evla-sim dataset \(2 episodes\); pass --resume"):
+        Recorder(root, repo_id=REPO)
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("keep me")
+    with pytest.raises(RecordingError, match="is a file, not a folder"):
+        Recorder(a_file)
+    assert a_file.read_text() == "keep me"
+    (tmp_path / "stuff").mkdir()
+    (tmp_path / "stuff" / "notes.txt").write_text("x")
+    with pytest.raises(RecordingError, match="not empty and holds no dataset"):
+        Recorder(tmp_path / "stuff")
+    with pytest.raises(RecordingError, match="cannot create the output folder"):
+        Recorder(a_file / "sub")
+    with pytest.raises(RecordingError, match="cannot resume: .* does not exist"):
+        Recorder(tmp_path / "nothing", resume=True)
+    with pytest.raises(RecordingError, match=r"other settings \(event_window_size: dataset 2000, now 500\)"):
+        Recorder(root, RecordingSettings(event_window_size=500), repo_id=REPO, resume=True)
+
+
+def test_cli_errors_exit_2_with_a_message(recorded, capsys):
+    from evla_sim.data.cli import main
+
+    root, _, _ = recorded
+    assert main(["--out", str(root), "--task", TASK, "--episodes-per-lux", "1", "--no-progress"]) == 2
+    assert "pass --resume" in capsys.readouterr().err
+    assert main(["--out", str(root), "--task", "EVLA/Nope-v0"]) == 2
+    assert "unknown task(s) ['EVLA/Nope-v0']" in capsys.readouterr().err
+    assert main(["--out", str(root), "--episodes-per-lux", "-2"]) == 2
+    assert "episodes_per_lux must be an integer >= 0; got -2" in capsys.readouterr().err
+
+
+def test_resume_appends_new_slots_and_skips_done_ones(recorded, tmp_path):
+    root, slots, _ = recorded
+    copy = tmp_path / "copy"
+    shutil.copytree(root, copy)
+    extra = type(slots[0])(TASK, 75.0, "home", "demo", 0)
+    report = Recorder(copy, RecordingSettings(), repo_id=REPO, resume=True).record(slots + [extra], progress=False)
+    assert report.skipped_done == 2 and report.tasks[TASK].saved == 1 and report.total_episodes == 3
+    ds = _lerobot_dataset(copy)
+    assert ds.num_episodes == 3 and ds.hf_dataset[len(ds) - 1]["episode_index"] == 2
+    assert read_episode_events(copy, 2).size > 0
+    assert [r["episode_index"] for r in _journal(copy)] == [0, 1, 2]
+
+
+def test_expert_failures_are_not_saved(tmp_path):
+    """A time limit too short for the expert: every attempt fails, is counted and logged, and
+    nothing reaches the dataset."""
+    root = tmp_path / "fails"
+    settings = RecordingSettings(max_episode_steps=4, max_attempts=2)
+    slots = paper_mix([TASK], lux=(200.0,), episodes_per_lux=1, recovery_episodes=0)
+    report = Recorder(root, settings, repo_id=REPO).record(slots, progress=False)
+    tally = report.tasks[TASK]
+    assert (tally.saved, tally.failed_attempts, tally.given_up_slots) == (0, 2, 1)
+    assert report.total_episodes == 0 and not (root / "data").exists() and not (root / "images").exists()
+    records = _journal(root)
+    assert [(r["status"], r["reason"], r["frames"]) for r in records] == [("failed", "time limit", 4)] * 2
+    assert records[0]["seed"] != records[1]["seed"]
+    # resuming does not retry spent seeds: both attempts are used up
+    report = Recorder(root, settings, repo_id=REPO, resume=True).record(slots, progress=False)
+    assert report.tasks[TASK].failed_attempts == 0 and report.tasks[TASK].given_up_slots == 1
+
+
+def test_an_interrupted_save_is_rolled_back_on_resume(recorded, tmp_path):
+    """The state a kill leaves after LeRobot wrote episode 2 but before the journal committed it:
+    resume removes that episode, and the dataset loads with the committed two."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, _, _ = recorded
+    copy = tmp_path / "crashed"
+    shutil.copytree(root, copy)
+    before = sorted(p.relative_to(copy) for p in copy.rglob("*") if p.is_file())
+    EpisodeCommit(copy).begin(2)
+    ds = LeRobotDataset.resume(REPO, root=copy)
+    rng = np.random.default_rng(0)
+    for i in range(5):
+        ds.add_frame({IMAGE_KEY: rng.integers(0, 255, (260, 346, 3), dtype=np.uint8),
+                      EVENT_FRAME_KEY: np.zeros((260, 346, 3), np.uint8),
+                      EVENTS_INDEX_KEY: np.array([0, 0]), STATE_KEY: np.zeros(6, np.float32),
+                      ACTION_KEY: np.zeros(6, np.float32), "task": "a task never committed"})
+    ds.save_episode()
+    ds.finalize()
+    assert json.loads((copy / "meta" / "info.json").read_text())["total_episodes"] == 3
+
+    recorder = Recorder(copy, RecordingSettings(), repo_id=REPO, resume=True)
+    assert recorder.rolled_back == 2
+    after = sorted(p.relative_to(copy) for p in copy.rglob("*") if p.is_file())
+    assert after == before
+    back = _lerobot_dataset(copy)
+    assert back.num_episodes == 2 and "a task never committed" not in back.meta.tasks.index
