@@ -12,3 +12,4 @@ _hf = Path(tempfile.gettempdir()) / "evla-sim-tests-hf"
 os.environ.setdefault("HF_HOME", str(_hf))
 os.environ.setdefault("HF_LEROBOT_HOME", str(_hf / "lerobot"))
 os.environ.setdefault("SVT_LOG", "1")
+os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")

@@ -24,7 +24,8 @@ def test_every_code_package_is_listed_in_pyproject():
 
 def test_core_imports_without_torch_or_lerobot():
     code = (
-        "import sys, evla_sim, evla_sim.sensors, evla_sim.events, evla_sim.sim, evla_sim.experts;"
+        "import sys, evla_sim, evla_sim.sensors, evla_sim.events, evla_sim.sim, evla_sim.experts, evla_sim.envs,"
+        " evla_sim.data;"
         "heavy = [m for m in ('torch', 'lerobot', 'ray', 'rerun', 'dv_processing') if m in sys.modules];"
         "assert not heavy, heavy"
     )

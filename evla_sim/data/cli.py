@@ -54,6 +54,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--event-window", default="recent_count", choices=["recent_count", "fixed_count", "fixed_duration"])
     p.add_argument("--event-window-size", type=int, default=2000, help="events, or microseconds for fixed_duration")
     p.add_argument("--representation", default="count", choices=list(REPRESENTATIONS))
+    p.add_argument("--image-writer-threads", type=int, default=2,
+                   help="threads writing frame PNGs while the env steps (0: in the recording thread)")
     p.add_argument("--seed", type=int, default=0, help="base seed mixed into every episode's seed")
     p.add_argument("--resume", action="store_true", help="append to the dataset at --out")
     p.add_argument("--plan", action="store_true", help="print the episode plan and exit")
@@ -62,17 +64,13 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _quiet_encoders() -> None:
-    """Keep the terminal for the progress bar: no SVT-AV1 banner, no per-episode HF map bars."""
-    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1: errors only
-    import datasets
-
-    datasets.disable_progress_bars()
-
-
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports MuJoCo
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    # keep the terminal for our progress bar: no SVT-AV1 banner per video, no HF `datasets` bar per
+    # episode (LeRobot re-enables those bars programmatically; the variable takes priority)
+    os.environ.setdefault("SVT_LOG", "1")
+    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
     args = _parser().parse_args(argv)
 
     from evla_sim.data.plan import paper_mix
@@ -102,17 +100,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{len(slots)} episodes")
         return 0
 
-    _quiet_encoders()
     try:
-        recorder = Recorder(Path(args.out), settings, repo_id=args.repo_id, resume=args.resume)
-    except RecordingError as err:
+        recorder = Recorder(Path(args.out), settings, repo_id=args.repo_id, resume=args.resume,
+                            image_writer_threads=args.image_writer_threads)
+    except (RecordingError, ValueError) as err:
         print(f"evla-record: error: {err}", file=sys.stderr)
         return 2
     try:
         report = recorder.record(slots, progress=not args.no_progress)
     except KeyboardInterrupt:
-        print(f"\nevla-record: interrupted; the episode in progress was dropped. Continue with the same "
-              f"command plus --resume.", file=sys.stderr)
+        print("\nevla-record: interrupted; the episode in progress was dropped. Continue with the same "
+              "command plus --resume.", file=sys.stderr)
         return 130
     print(report.format())
     if args.json:

@@ -208,6 +208,8 @@ class Recorder:
         settings: :class:`RecordingSettings`; on resume they must equal the stored ones.
         repo_id: the LeRobot repo id stored in the dataset (``user/name``).
         resume: append to the evla-sim dataset at ``root``.
+        image_writer_threads: threads that write the frames' PNGs while the env steps
+            (LeRobot's asynchronous image writer; 0 writes them in the recording thread).
 
     Raises:
         RecordingError: ``root`` is a file, a non-empty folder that is not a dataset, holds a
@@ -216,7 +218,10 @@ class Recorder:
     """
 
     def __init__(self, root: str | Path, settings: RecordingSettings | None = None,
-                 repo_id: str = "evla-sim/demos", resume: bool = False):
+                 repo_id: str = "evla-sim/demos", resume: bool = False, image_writer_threads: int = 2):
+        if isinstance(image_writer_threads, bool) or not isinstance(image_writer_threads, int) or image_writer_threads < 0:
+            raise ValueError(f"image_writer_threads must be an integer >= 0; got {image_writer_threads!r}")
+        self.image_writer_threads = image_writer_threads
         self.root = Path(root).expanduser()
         self.settings = settings or RecordingSettings()
         self.repo_id = repo_id
@@ -263,7 +268,7 @@ class Recorder:
         s = self.settings
         self._dataset = LeRobotDataset.create(
             self.repo_id, FPS, dataset_features(s.width, s.height), root=self.root,
-            robot_type=ROBOT_TYPE, use_videos=True,
+            robot_type=ROBOT_TYPE, use_videos=True, image_writer_threads=self.image_writer_threads,
         )
         self.state_dir.mkdir(parents=True, exist_ok=True)
         write_atomic(self.state_dir / "recording.json", json.dumps(self._recording_metadata(), indent=1).encode())
@@ -334,6 +339,10 @@ class Recorder:
         """Record every slot not already in the dataset; see the module docstring."""
         from tqdm.auto import tqdm
 
+        keys = [s.key for s in slots]
+        if len(set(keys)) != len(keys):
+            twice = sorted({k for k in keys if keys.count(k) > 1})
+            raise ValueError(f"the plan lists the same slot more than once: {twice[:3]}")
         start = time.perf_counter()
         records = self.journal.load(repair=True)
         done = {r["slot"] for r in records.values() if r["status"] == "ok"}
@@ -455,7 +464,8 @@ class Recorder:
 
     def _writable_dataset(self):
         if self._dataset is None:
-            self._dataset = _lerobot().resume(self.repo_id, root=self.root)
+            self._dataset = _lerobot().resume(self.repo_id, root=self.root,
+                                              image_writer_threads=self.image_writer_threads)
         return self._dataset
 
     def _discard_open_episode(self) -> None:

@@ -225,3 +225,39 @@ def test_an_interrupted_save_is_rolled_back_on_resume(recorded, tmp_path):
     assert after == before
     back = _lerobot_dataset(copy)
     assert back.num_episodes == 2 and "a task never committed" not in back.meta.tasks.index
+
+
+@pytest.mark.slow
+def test_a_killed_recording_loses_only_the_episode_in_progress(tmp_path):
+    """SIGKILL ``evla-record`` while it records its second episode: the first stays readable,
+    and ``--resume`` records the second."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = tmp_path / "killed"
+    args = ["--out", str(root), "--repo-id", REPO, "--task", TASK, "--lux", "200", "--episodes-per-lux", "2",
+            "--recovery", "0", "--no-progress"]
+    proc = subprocess.Popen([sys.executable, "-m", "evla_sim.data.cli", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "MUJOCO_GL": "egl"})
+    journal = root / "meta" / "evla_sim" / "episodes.jsonl"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.exists() and journal.read_text().count('"status": "ok"') == 1:
+            break
+        time.sleep(0.2)
+    time.sleep(3.0)  # well into the second episode's rollout (an episode takes ~10 s)
+    assert proc.poll() is None, "the recording ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+    assert [r["episode_index"] for r in _journal(root)] == [0]
+    assert _lerobot_dataset(root).num_episodes == 1
+    from evla_sim.data.cli import main
+
+    assert main([*args, "--resume"]) == 0
+    ds = _lerobot_dataset(root)
+    assert ds.num_episodes == 2 and not (root / "images").exists()
+    assert [r["episode_index"] for r in _journal(root)] == [0, 1]
