@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -71,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     # episode (LeRobot re-enables those bars programmatically; the variable takes priority)
     os.environ.setdefault("SVT_LOG", "1")
     os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
+    warnings.filterwarnings("ignore", message="Cannot enable progress bars", category=UserWarning)
     args = _parser().parse_args(argv)
 
     from evla_sim.data.plan import paper_mix

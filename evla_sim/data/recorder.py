@@ -193,6 +193,15 @@ def dataset_bytes(root: Path) -> dict[str, int]:
     return dict(sorted(parts.items()))
 
 
+def _drop_episode(dataset) -> None:
+    """Discard the episode being recorded, after LeRobot's image-writer threads have finished
+    its staged PNGs (deleting them earlier would race with the writes)."""
+    writer = getattr(dataset.writer, "image_writer", None)
+    if writer is not None:
+        writer.wait_until_done()
+    dataset.clear_episode_buffer(delete_images=True)
+
+
 def _lerobot():
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -206,7 +215,8 @@ class Recorder:
     Args:
         root: the dataset folder. It must not exist (or be empty), unless ``resume``.
         settings: :class:`RecordingSettings`; on resume they must equal the stored ones.
-        repo_id: the LeRobot repo id stored in the dataset (``user/name``).
+        repo_id: the LeRobot repo id stored in the dataset (``user/name``); on resume the
+            dataset's own repo id is kept.
         resume: append to the evla-sim dataset at ``root``.
         image_writer_threads: threads that write the frames' PNGs while the env steps
             (LeRobot's asynchronous image writer; 0 writes them in the recording thread).
@@ -400,7 +410,7 @@ class Recorder:
             "frames": rollout["frames"], "score": rollout["score"], "stages": rollout["stages"],
         }
         if not rollout["success"]:
-            dataset.clear_episode_buffer(delete_images=True)
+            _drop_episode(dataset)
             self.journal.append({**record, "status": "failed", "reason": rollout["reason"]})
             return {**record, "status": "failed"}
         record.update(status="ok", episode_index=episode_index, events=int(rollout["events"].size),
@@ -469,9 +479,13 @@ class Recorder:
         return self._dataset
 
     def _discard_open_episode(self) -> None:
-        """Drop a half-recorded episode (an interrupt during a rollout) and its staged frames."""
-        if self._dataset is not None and self._dataset.has_pending_frames():
-            self._dataset.clear_episode_buffer(delete_images=True)
+        """Drop a half-recorded episode (an interrupt during a rollout) and its staged frames,
+        and close the dataset's writer."""
+        if self._dataset is not None:
+            if self._dataset.has_pending_frames():
+                _drop_episode(self._dataset)
+            self._dataset.finalize()  # nothing unsaved is left; stops the image-writer threads
+            self._dataset = None
         shutil.rmtree(self.root / STAGING_DIR, ignore_errors=True)
 
     # --- envs ------------------------------------------------------------------------------
