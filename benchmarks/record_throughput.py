@@ -34,8 +34,6 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("SVT_LOG", "1")
-os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
 
 
 class _DiscardFrames:
@@ -60,7 +58,7 @@ def main() -> None:
 
     from evla_sim.bench.context import run_context
     from evla_sim.data import Recorder, RecordingSettings, paper_mix
-    from evla_sim.data.recorder import dataset_bytes
+    from evla_sim.data.recorder import dataset_bytes, quiet_lerobot_output
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--task", nargs="+", default=["EVLA/PickPlace-v0", "EVLA/Sorting-v0", "EVLA/Stacking-v0"])
@@ -68,6 +66,7 @@ def main() -> None:
     p.add_argument("--json", default=None)
     args = p.parse_args()
     torch.set_num_threads(1)
+    quiet_lerobot_output()
 
     work = Path(tempfile.mkdtemp(prefix="evla-record-bench-"))
     rows = {}

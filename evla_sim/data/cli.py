@@ -25,7 +25,6 @@ import argparse
 import json
 import os
 import sys
-import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -68,15 +67,10 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports MuJoCo
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    # keep the terminal for our progress bar: no SVT-AV1 banner per video, no HF `datasets` bar per
-    # episode (LeRobot re-enables those bars programmatically; the variable takes priority)
-    os.environ.setdefault("SVT_LOG", "1")
-    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
-    warnings.filterwarnings("ignore", message="Cannot enable progress bars", category=UserWarning)
     args = _parser().parse_args(argv)
 
     from evla_sim.data.plan import paper_mix
-    from evla_sim.data.recorder import Recorder, RecordingError, RecordingSettings
+    from evla_sim.data.recorder import Recorder, RecordingError, RecordingSettings, quiet_lerobot_output
     from evla_sim.envs import registered_ids
 
     known = registered_ids()
@@ -102,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{len(slots)} episodes")
         return 0
 
+    quiet_lerobot_output()
     try:
         recorder = Recorder(Path(args.out), settings, repo_id=args.repo_id, resume=args.resume,
                             image_writer_threads=args.image_writer_threads)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from evla_sim.data.features import EVENTS_INDEX_KEY
 from evla_sim.events.types import EVENT_DTYPE, validate_events
 
 EVENTS_DIR = "events"
@@ -58,15 +59,6 @@ def read_episode_events(root: str | Path, episode_index: int, mmap: bool = True)
     return events
 
 
-def frame_index(step_counts) -> np.ndarray:
-    """``[start, stop)`` rows (int64, shape (n, 2)) from each frame's event count."""
-    counts = np.asarray(step_counts, dtype=np.int64)
-    if counts.ndim != 1 or np.any(counts < 0):
-        raise ValueError(f"step_counts must be a 1-D sequence of counts >= 0; got {step_counts!r}")
-    stop = np.cumsum(counts)
-    return np.column_stack([stop - counts, stop])
-
-
 class EventStore:
     """Raw events of a recorded dataset, by episode or by LeRobot item.
 
@@ -89,8 +81,6 @@ class EventStore:
 
     @staticmethod
     def _start_stop(item) -> tuple[int, int, int]:
-        from evla_sim.data.features import EVENTS_INDEX_KEY
-
         start, stop = (int(v) for v in np.asarray(item[EVENTS_INDEX_KEY]).reshape(-1)[:2])
         return int(np.asarray(item["episode_index"]).reshape(-1)[0]), start, stop
 

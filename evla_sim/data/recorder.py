@@ -38,6 +38,7 @@ import math
 import os
 import shutil
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -193,6 +194,15 @@ def dataset_bytes(root: Path) -> dict[str, int]:
     return dict(sorted(parts.items()))
 
 
+def quiet_lerobot_output() -> None:
+    """Keep a terminal for the recorder's own progress bar: no SVT-AV1 banner per video, no HF
+    ``datasets`` bar per episode. Call before ``datasets`` is imported: LeRobot re-enables those
+    bars in code, and only the environment variable takes priority."""
+    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1: errors only
+    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
+    warnings.filterwarnings("ignore", message="Cannot enable progress bars", category=UserWarning)
+
+
 def _drop_episode(dataset) -> None:
     """Discard the episode being recorded, after LeRobot's image-writer threads have finished
     its staged PNGs (deleting them earlier would race with the writes)."""
@@ -281,7 +291,11 @@ class Recorder:
             robot_type=ROBOT_TYPE, use_videos=True, image_writer_threads=self.image_writer_threads,
         )
         self.state_dir.mkdir(parents=True, exist_ok=True)
-        write_atomic(self.state_dir / "recording.json", json.dumps(self._recording_metadata(), indent=1).encode())
+        self._metadata = self._recording_metadata()
+        self._write_metadata()
+
+    def _write_metadata(self) -> None:
+        write_atomic(self.state_dir / "recording.json", json.dumps(self._metadata, indent=1).encode())
 
     def _open_existing(self) -> None:
         root = self.root
@@ -299,8 +313,8 @@ class Recorder:
         if differ:
             detail = "; ".join(f"{k}: dataset {a!r}, now {b!r}" for k, (a, b) in differ.items())
             raise RecordingError(f"cannot resume {root} with other settings ({detail})")
-        if stored.get("repo_id") != self.repo_id:
-            self.repo_id = stored["repo_id"]
+        self.repo_id = stored["repo_id"]
+        self._metadata = stored
         committed = {r["episode_index"] for r in self._saved_records()}
         self.rolled_back = self.commit.recover(committed)
         info = json.loads((root / "meta" / "info.json").read_text())
@@ -511,11 +525,9 @@ class Recorder:
     def _note_env_spec(self, task: str) -> None:
         """Keep each task's env spec (id, entry point, time limit; per-episode kwargs are in the
         journal) in ``recording.json``."""
-        path = self.state_dir / "recording.json"
-        meta = json.loads(path.read_text())
-        if task in meta["env_specs"]:
+        if task in self._metadata["env_specs"]:
             return
         spec = json.loads(self._env.spec.to_json())
         spec["kwargs"] = {k: v for k, v in spec["kwargs"].items() if k != "lux"}
-        meta["env_specs"][task] = spec
-        write_atomic(path, json.dumps(meta, indent=1).encode())
+        self._metadata["env_specs"][task] = spec
+        self._write_metadata()

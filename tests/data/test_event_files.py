@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from evla_sim.data.event_files import (
-    EventStore, episode_events_path, frame_index, read_episode_events, write_episode_events,
+    EventStore, episode_events_path, read_episode_events, write_episode_events,
 )
 from evla_sim.events import EVENT_DTYPE, make_events
 
@@ -26,12 +26,13 @@ def test_round_trip_is_exact(tmp_path):
     assert read_episode_events(tmp_path, 0, mmap=False).size == 0 and empty.exists()
 
 
-def test_frame_index_and_store_slices(tmp_path):
+def test_store_slices_by_frame_index(tmp_path):
     rng = np.random.default_rng(1)
     counts = [0, 5, 0, 17, 3]
     events = _events(sum(counts), rng)
     write_episode_events(tmp_path, 7, events)
-    index = frame_index(counts)
+    stop = np.cumsum(counts)
+    index = np.column_stack([stop - counts, stop])  # as the recorder writes it, frame by frame
     assert index.tolist() == [[0, 0], [0, 5], [5, 5], [5, 22], [22, 25]]
     store = EventStore(tmp_path)
     for i, (start, stop) in enumerate(index):
@@ -51,5 +52,3 @@ def test_errors_name_the_problem(tmp_path):
     with pytest.raises(ValueError, match="backwards"):
         write_episode_events(tmp_path, 0, backwards)
     assert not (tmp_path / "events").exists() or not list((tmp_path / "events").rglob("*.npy"))
-    with pytest.raises(ValueError, match="1-D sequence of counts >= 0"):
-        frame_index([3, -1])
