@@ -16,7 +16,8 @@ A recipe is a JSON object::
 
 Kinds: ``"scripted"`` is the task's privileged-state expert (:func:`evla_sim.experts.for_env`),
 which reads no camera. ``"entry_point"`` imports ``factory`` and calls
-``factory(env=env, event_frame=spec, **options)``, which must return a Policy: the way to
+``factory(env=env, event_frame=spec, **options)`` (plus ``checkpoint=PATH`` when the recipe
+names one, resolved against the recipe file's folder), which must return a Policy: the way to
 score your own policy with ``evla-bench`` without changing evla-sim. The module must be
 importable where the episodes run (installed, or on ``PYTHONPATH`` for the sweep's workers). A benchmark variant
 (:class:`~evla_sim.bench.presets.Variant`) changes fields of the recipe's event-frame spec.
@@ -159,7 +160,10 @@ def make_policy(recipe: PolicyRecipe, env, event_frame_overrides: dict | None = 
             raise ValueError(
                 f"policy recipe {recipe.name!r}: cannot load entry point {recipe.entry_point!r}: {err}"
             ) from None
-        policy = factory(env=env, event_frame=spec, **recipe.options)
+        options = dict(recipe.options)
+        if recipe.checkpoint is not None:
+            options["checkpoint"] = recipe.checkpoint
+        policy = factory(env=env, event_frame=spec, **options)
     check_policy(policy)
     if policy.event_frame != spec:
         raise ValueError(

@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 
 from evla_sim.policies.evla.configuration_evla import FUSIONS, EvlaConfig
+from evla_sim.train.loop import LR_SCHEDULES
 
 
 class UsageError(ValueError):
@@ -62,6 +63,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=_positive_int, default=None, help="torch threads (default: all cores)")
     p.add_argument("--cache-dir", type=Path, default=None, help="default: OUT/cache")
     p.add_argument("--config-json", type=Path, default=None, help="a JSON object of EvlaConfig fields to override")
+    p.add_argument(
+        "--lr-schedule",
+        choices=LR_SCHEDULES,
+        default=None,
+        help="learning rate over the run: warm-up then cosine decay to 10 %%, or constant (default: cosine; "
+        "on --resume, the run's)",
+    )
+    p.add_argument(
+        "--export",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="after training, write the newest checkpoint here in half precision with training.json "
+        "(config, dataset, steps, final loss, time): the folder a policy recipe names",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -137,16 +153,26 @@ def run(args: argparse.Namespace) -> int:
         cache = build_cache(args.dataset, config, args.cache_dir or args.out / "cache", progress=not args.no_progress)
     except DatasetError as err:
         raise UsageError(f"--dataset: {err}") from None
-    result = train(
-        cache,
-        config,
-        args.out,
-        steps=args.steps,
-        batch_size=args.batch_size,
-        checkpoint_every=args.checkpoint_every,
-        resume=args.resume,
-        progress=not args.no_progress,
-    )
+    try:
+        result = train(
+            cache,
+            config,
+            args.out,
+            steps=args.steps,
+            batch_size=args.batch_size,
+            checkpoint_every=args.checkpoint_every,
+            resume=args.resume,
+            progress=not args.no_progress,
+            lr_schedule=args.lr_schedule,
+        )
+    except ValueError as err:  # train()'s own checks: the run's schedule, the cache's inputs
+        raise UsageError(str(err)) from None
+    if args.export is not None:
+        from evla_sim.train.export import export_policy, training_summary
+
+        summary = training_summary(args.out, cache, args.batch_size, result.lr_schedule)
+        export_policy(result.checkpoint, args.export, summary)
+        print(f"evla-train: exported {result.checkpoint} to {args.export}", file=sys.stderr)
     print(
         f"evla-train: step {result.step}, checkpoint {result.checkpoint}, "
         f"{result.data_s:.3f} s data + {result.model_s:.3f} s model per step",

@@ -11,7 +11,8 @@ Output folder:
 
 * ``checkpoints/<step:06d>/pretrained_model/``: :func:`save_evla_checkpoint`'s folder (loads
   with :func:`load_evla_checkpoint` and :func:`make_evla_policy`), and
-  ``checkpoints/<step:06d>/training_state.pt`` (optimizer, step, RNG states); each checkpoint
+  ``checkpoints/<step:06d>/training_state.pt`` (optimizer, step, RNG states, learning-rate
+  schedule); each checkpoint
   is written into a temporary folder and renamed, so a kill leaves the previous one intact;
   the newest ``keep`` are kept;
 * ``loss.csv`` (step, loss in normalised action units, seconds per step) and ``loss.png``.
@@ -20,6 +21,7 @@ Output folder:
 from __future__ import annotations
 
 import csv
+import math
 import os
 import shutil
 import tempfile
@@ -49,13 +51,15 @@ STATE_FILE = "training_state.pt"
 @dataclass
 class TrainResult:
     """What a run did: its last step, the newest checkpoint's model folder, the losses of this
-    process's steps, and seconds per step spent in data and in the model."""
+    process's steps, seconds per step spent in data and in the model, and the learning-rate
+    schedule."""
 
     step: int
     checkpoint: Path | None
     losses: list[float]
     data_s: float
     model_s: float
+    lr_schedule: str = "cosine"
 
 
 def batch_indices(step: int, n: int, batch_size: int, seed: int) -> np.ndarray:
@@ -66,6 +70,28 @@ def batch_indices(step: int, n: int, batch_size: int, seed: int) -> np.ndarray:
     epoch, k = divmod(step, per_epoch)
     perm = torch.randperm(n, generator=torch.Generator().manual_seed(seed + epoch))
     return perm[k * b : (k + 1) * b].numpy()
+
+
+LR_SCHEDULES = ("cosine", "constant")
+WARMUP_STEPS = 100
+"""Linear learning-rate warm-up at the start of the cosine schedule (steps)."""
+FINAL_LR_FRACTION = 0.1
+"""The cosine schedule ends at this fraction of the base learning rate."""
+
+
+def learning_rate(step: int, steps: int, base_lr: float, schedule: str = "cosine") -> float:
+    """The learning rate of 0-based step ``step`` of ``steps``: ``"constant"``: ``base_lr``;
+    ``"cosine"``: a linear warm-up over :data:`WARMUP_STEPS`, then a half cosine from ``base_lr``
+    down to ``FINAL_LR_FRACTION * base_lr`` at the last step (Loshchilov & Hutter, "SGDR:
+    Stochastic Gradient Descent with Warm Restarts", ICLR 2017, without restarts). A function of
+    the step alone, so a resumed run follows the same schedule."""
+    if schedule == "constant":
+        return base_lr
+    warmup = min(WARMUP_STEPS, max(1, steps // 10))
+    if step < warmup:
+        return base_lr * (step + 1) / warmup
+    progress = min(1.0, (step - warmup) / max(1, steps - 1 - warmup))
+    return base_lr * (FINAL_LR_FRACTION + (1 - FINAL_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * progress)))
 
 
 def checkpoint_dirs(out: Path) -> list[Path]:
@@ -90,7 +116,9 @@ def _set_rng_state(policy: EvlaPolicy, state: dict) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def save_checkpoint(out: Path, step: int, policy, pre, post, optimizer, keep: int = 2) -> Path:
+def save_checkpoint(
+    out: Path, step: int, policy, pre, post, optimizer, keep: int = 2, lr_schedule: str = "cosine"
+) -> Path:
     """Write the step's checkpoint atomically (temporary folder, then rename); returns its model folder."""
     root = Path(out) / CHECKPOINTS
     root.mkdir(parents=True, exist_ok=True)
@@ -98,7 +126,10 @@ def save_checkpoint(out: Path, step: int, policy, pre, post, optimizer, keep: in
     tmp = Path(tempfile.mkdtemp(prefix=f".{step:06d}.", dir=root))
     try:
         save_evla_checkpoint(tmp / MODEL_DIR, policy, pre, post)
-        torch.save({"step": step, "optimizer": optimizer.state_dict(), "rng": _rng_state(policy)}, tmp / STATE_FILE)
+        torch.save(
+            {"step": step, "optimizer": optimizer.state_dict(), "rng": _rng_state(policy), "lr_schedule": lr_schedule},
+            tmp / STATE_FILE,
+        )
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
@@ -162,6 +193,7 @@ def train(
     resume: bool = False,
     progress: bool = True,
     stop_after: int | None = None,
+    lr_schedule: str | None = None,
 ) -> TrainResult:
     """Train for ``steps`` total steps (a resumed run counts the checkpoint's steps).
 
@@ -172,7 +204,11 @@ def train(
         out: the output folder (module docstring).
         resume: continue from the newest checkpoint in ``out`` (ValueError if there is none).
         stop_after: stop after this many steps of this process (tests: a simulated kill).
+        lr_schedule: one of :data:`LR_SCHEDULES` (:func:`learning_rate`, over ``steps``); None:
+            the checkpoint's on resume, else ``"cosine"``. It is stored in each checkpoint.
     """
+    if lr_schedule is not None and lr_schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}; got {lr_schedule!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = 0
@@ -184,10 +220,15 @@ def train(
         config = policy.config
         state = torch.load(found[-1] / STATE_FILE, weights_only=True)
         start = int(state["step"])
+        saved = state.get("lr_schedule", "constant")  # checkpoints before the schedule existed
+        if lr_schedule is not None and lr_schedule != saved:
+            raise ValueError(f"--resume: the run uses lr_schedule {saved!r}; got {lr_schedule!r}")
+        lr_schedule = saved
     else:
         torch.manual_seed(config.seed)
         policy = EvlaPolicy(config).to(config.device)
         pre, post = make_evla_pre_post_processors(config, cache.stats)
+    lr_schedule = lr_schedule or "cosine"
     missing = sorted(set(config.image_keys) - set(cache.images))
     if missing:
         raise ValueError(f"the cache at {str(cache.path)!r} lacks {missing} for fusion={config.fusion!r}")
@@ -209,6 +250,8 @@ def train(
     for step in range(start, end):
         t0 = time.perf_counter()
         batch = pre(cache.batch(batch_indices(step, n, batch_size, config.seed)))
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate(step, steps, config.optimizer_lr, lr_schedule)
         t1 = time.perf_counter()
         loss, _info = policy.forward(batch)
         optimizer.zero_grad(set_to_none=True)
@@ -222,10 +265,12 @@ def train(
         bar.set_postfix(loss=f"{value:.4f}")
         bar.update(1)
         if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
-            last = save_checkpoint(out, step + 1, policy, pre, post, optimizer)
+            last = save_checkpoint(out, step + 1, policy, pre, post, optimizer, lr_schedule=lr_schedule)
             _write_losses(csv_path, rows)
     bar.close()
     _write_losses(csv_path, rows)
     plot_losses(csv_path, out / "loss.png")
     done = len(losses) or 1
-    return TrainResult(end, last, losses, data_s / done, model_s / done)
+    if last is None and checkpoint_dirs(out):  # nothing left to train: the newest checkpoint stands
+        last = checkpoint_dirs(out)[-1] / MODEL_DIR
+    return TrainResult(end, last, losses, data_s / done, model_s / done, lr_schedule)

@@ -172,6 +172,20 @@ def test_overlay_adds_no_parameters_and_the_adapter_some():
     assert counts["overlay"] == counts["image"] == counts["events"] < counts["adapter"]
 
 
+@pytest.mark.parametrize("patch_embed", ["conv_stem", "linear"])
+@pytest.mark.parametrize("pooling", ["flatten", "mean"])
+def test_the_patch_embeddings_and_readouts_give_their_shapes(patch_embed, pooling):
+    """Both patch embeddings give the (H/p) x (W/p) token grid; the flattened readout keeps one
+    token_dim slice per token, in grid order, so moving content in the frame moves it there."""
+    policy = make(tiny(patch_embed=patch_embed, pooling=pooling, token_dim=5))
+    encoder = policy.model.encoder
+    image = torch.rand(B, 3, 24, 32)
+    assert encoder.embed(image).shape == (B, 3 * 4, 32)
+    want = 3 * 4 * 5 if pooling == "flatten" else 32
+    assert encoder.feature_dim == want and encoder(image).shape == (B, want)
+    assert policy.predict_action_chunk(batch_for(policy.config)).shape == (B, 4, 6)
+
+
 def test_the_fusion_depths_are_evenly_spaced():
     assert evenly_spaced_depths(6, 3) == [2, 4, 6] and evenly_spaced_depths(12, 4) == [3, 6, 9, 12]
     assert EvlaConfig(fusion="adapter", device="cpu").fusion_depths == [2, 4, 6]
@@ -251,6 +265,10 @@ def test_a_bad_batch_is_named():
         ({"pretrained_vision_weights": "https://x/y.pth"}, "EvlaConfig.pretrained_vision_weights"),
         ({"train_stage": "events"}, "train_stage='events' applies to fusion='adapter' only"),
         ({"n_action_steps": 5}, r"EvlaConfig.n_action_steps \(5\) must be <= chunk_size \(4\)"),
+        ({"patch_embed": "hybrid"}, "EvlaConfig.patch_embed .*'hybrid'"),
+        ({"patch_size": 6, "image_width": 36}, "patch_size must be a power of two for patch_embed='conv_stem'; got 6"),
+        ({"pooling": "max"}, "EvlaConfig.pooling .*'max'"),
+        ({"token_dim": 0}, "EvlaConfig.token_dim must be a positive integer; got 0"),
     ],
 )
 def test_a_bad_config_names_the_field(changes, message):
@@ -409,11 +427,15 @@ def test_local_vision_weights_load_with_a_resampled_grid(tmp_path):
         source = VisionTransformer(img_size=32, patch_size=8, embed_dim=32, depth=2, num_heads=2, num_classes=10)
     path = tmp_path / "vit.safetensors"
     save_file({k: v.contiguous() for k, v in source.state_dict().items()}, str(path))
-    policy = make(tiny("adapter", pretrained_vision_weights=str(path)))
+    policy = make(tiny("adapter", patch_embed="linear", pretrained_vision_weights=str(path)))
     vit = policy.model.encoder.vit
     assert torch.equal(vit.patch_embed.proj.weight, source.patch_embed.proj.weight)
     assert torch.equal(vit.blocks[1].mlp.fc2.weight, source.blocks[1].mlp.fc2.weight)
     assert vit.pos_embed.shape == (1, 3 * 4, 32)  # 4x4 grid + class token -> 3x4, no class token
+    # the convolutional stem has no counterpart in a plain ViT: the blocks load, the stem keeps its init
+    stem = make(tiny(pretrained_vision_weights=str(path))).model.encoder.vit
+    assert torch.equal(stem.blocks[1].mlp.fc2.weight, source.blocks[1].mlp.fc2.weight)
+    assert isinstance(stem.patch_embed.proj, torch.nn.Sequential)
     with pytest.raises(ValueError, match="does not exist"):
         make(tiny(pretrained_vision_weights=str(tmp_path / "none.pth")))
     with pytest.raises(ValueError, match="blocks.0.*shape"):

@@ -3,6 +3,7 @@ real LeRobot reading, real torch): the cache is built once, reused, rebuilt on c
 holds exactly what the env path would give the policy; the loss falls; a resumed run equals an
 uninterrupted one; the CLI's errors; a trained checkpoint drives the env."""
 
+import itertools
 import json
 import shutil
 
@@ -10,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import load_file
 
 import evla_sim  # noqa: F401  (registers EVLA/*)
 from evla_sim.data import (
@@ -31,7 +33,7 @@ from evla_sim.robot import step_time_us
 from evla_sim.rollout import run_episode
 from evla_sim.train.cache import build_cache
 from evla_sim.train.cli import main
-from evla_sim.train.loop import checkpoint_dirs, train
+from evla_sim.train.loop import checkpoint_dirs, learning_rate, train
 
 TASK = "EVLA/PickPlace-v0"
 REPO = "evla-sim/train-test"
@@ -242,3 +244,38 @@ def test_a_trained_checkpoint_drives_the_env(dataset, tmp_path, capsys):
     finally:
         env.close()
     assert outcome.steps == 4
+
+
+def test_the_learning_rate_warms_up_then_decays_by_cosine():
+    lrs = [learning_rate(s, 1000, 1e-3) for s in range(1000)]
+    assert lrs[0] == pytest.approx(1e-5) and lrs[99] == pytest.approx(1e-3)  # 100 warm-up steps
+    assert all(a >= b for a, b in itertools.pairwise(lrs[99:]))  # then never rises
+    assert lrs[-1] == pytest.approx(1e-4)  # to 10 % at the last step
+    assert learning_rate(500, 1000, 1e-3, "constant") == 1e-3
+
+
+def test_an_export_is_half_precision_and_acts_as_the_checkpoint(dataset, tmp_path, capsys):
+    """--export writes the newest checkpoint with float16 weights and training.json; the
+    exported policy's actions equal the float32 checkpoint's to float16 rounding; a resume may
+    not switch the learning-rate schedule."""
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(json.dumps(TINY))
+    out, export = tmp_path / "run", tmp_path / "export"
+    argv = ["--dataset", str(dataset), "--out", str(out), "--steps", "4", "--batch-size", "8",
+            "--checkpoint-every", "4", "--threads", "1", "--no-progress"]  # fmt: skip
+    assert main([*argv, "--config-json", str(cfg), "--export", str(export)]) == 0
+    model = checkpoint_dirs(out)[-1] / "pretrained_model"
+    half = load_file(str(export / "model.safetensors"))
+    assert {v.dtype for v in half.values()} == {torch.float16}
+    assert (export / "model.safetensors").stat().st_size < 0.6 * (model / "model.safetensors").stat().st_size
+    info = json.loads((export / "training.json").read_text())
+    assert info["steps"] == 4 and info["batch_size"] == 8 and info["lr_schedule"] == "cosine"
+    assert info["dataset"] == dataset.name and info["dataset_frames"] > 400 and info["final_loss"] > 0
+    assert info["parameters"] > 0 and info["config"]["fusion"] == "image"
+    full, pre, _ = load_evla_checkpoint(model)
+    small, _, _ = load_evla_checkpoint(export)
+    batch = pre({IMAGE_KEY: torch.rand(3, 24, 32), STATE_KEY: torch.zeros(6)})
+    a, b = full.predict_action_chunk(batch), small.predict_action_chunk(batch)
+    assert not torch.equal(a, b) and torch.allclose(a, b, atol=2e-2)
+    assert main([*argv, "--steps", "6", "--resume", "--lr-schedule", "constant"]) == 2
+    assert "lr_schedule 'cosine'" in capsys.readouterr().err

@@ -30,6 +30,8 @@ from evla_sim.events.spec import EventFrameSpec
 from evla_sim.robot import MOTOR_NAMES
 
 FUSIONS = ("image", "overlay", "adapter", "events")
+PATCH_EMBEDS = ("conv_stem", "linear")
+POOLINGS = ("flatten", "mean")
 ENHANCEMENTS = (None, "gamma", "clahe", "retinex")
 TRAIN_STAGES = ("joint", "events")
 
@@ -91,6 +93,16 @@ class EvlaConfig(PreTrainedConfig):
     Encoder (a ``timm.models.vision_transformer.VisionTransformer``, no class token, mean-pooled):
         vit_dim, vit_depth, vit_heads, patch_size, mlp_ratio: the default 192/6/3/16/4 is a
             ViT-tiny-like encoder (2.8 M parameters) on 128x96 input (8x6 = 48 tokens).
+        patch_embed: ``"conv_stem"`` (default): the patch embedding is a stack of log2(patch_size)
+            stride-2 3x3 convolutions (GroupNorm, GELU) and a 1x1 projection, the convolutional
+            stem of Xiao et al., "Early Convolutions Help Transformers See Better" (NeurIPS
+            2021), which trains a from-scratch ViT far better on little data; ``"linear"``:
+            timm's stride-``patch_size`` linear patch projection (the plain ViT). Either way it
+            is the one patch embedding P(.) the adapter shares between image and events.
+        pooling: how the encoder's tokens reach the action head: ``"flatten"`` (default): each
+            token is projected to ``token_dim`` channels and the tokens are concatenated in
+            grid order, so the head sees where things are; ``"mean"``: timm's mean pooling.
+        token_dim: channels per token in the flattened readout.
         pretrained_vision_weights: a local timm ViT state dict (``.safetensors``, ``.pth`` or
             ``.bin``) loaded into the encoder at construction (absolute position embeddings
             resampled to this grid); None: random initialisation. Never a hub name.
@@ -148,6 +160,9 @@ class EvlaConfig(PreTrainedConfig):
     vit_heads: int = 3
     patch_size: int = 16
     mlp_ratio: float = 4.0
+    patch_embed: str = "conv_stem"
+    pooling: str = "flatten"
+    token_dim: int = 32
     pretrained_vision_weights: str | None = None
 
     fusion: str = "image"
@@ -184,7 +199,7 @@ class EvlaConfig(PreTrainedConfig):
     def _check_ints(self) -> None:
         positive = (
             "chunk_size", "n_action_steps", "image_height", "image_width", "vit_dim", "vit_depth",
-            "vit_heads", "patch_size", "head_hidden_dim", "clahe_tile",
+            "vit_heads", "patch_size", "head_hidden_dim", "clahe_tile", "token_dim",
         )  # fmt: skip
         for name in positive:
             value = getattr(self, name)
@@ -198,6 +213,14 @@ class EvlaConfig(PreTrainedConfig):
             raise ValueError(
                 f"EvlaConfig.n_action_steps ({self.n_action_steps}) must be <= chunk_size ({self.chunk_size})"
             )
+        if self.patch_embed not in PATCH_EMBEDS:
+            raise ValueError(f"EvlaConfig.patch_embed must be one of {PATCH_EMBEDS}; got {self.patch_embed!r}")
+        if self.patch_embed == "conv_stem" and self.patch_size & (self.patch_size - 1):
+            raise ValueError(
+                f"EvlaConfig.patch_size must be a power of two for patch_embed='conv_stem'; got {self.patch_size!r}"
+            )
+        if self.pooling not in POOLINGS:
+            raise ValueError(f"EvlaConfig.pooling must be one of {POOLINGS}; got {self.pooling!r}")
         if self.vit_dim % self.vit_heads:
             raise ValueError(f"EvlaConfig.vit_dim ({self.vit_dim}) must be divisible by vit_heads ({self.vit_heads})")
         for name in ("image_height", "image_width"):

@@ -2,8 +2,9 @@
 
 Paper: "E-VLA: Event-Augmented Vision-Language-Action Model for Dark and Blurred Scenes", Sec. 3.4 ("Hierarchical event adapter", Eq. 6).
 The image encoder is ``timm.models.vision_transformer.VisionTransformer`` (timm 1.0.31; no class
-token, tokens mean-pooled through timm's ``fc_norm``), built from the config and never
-downloaded (``pretrained_vision_weights`` loads a local state dict).
+token; by default a convolutional stem as its patch embedding and a flattened token readout,
+see :func:`conv_stem` and :class:`EvlaEncoder`), built from the config and never downloaded
+(``pretrained_vision_weights`` loads a local state dict).
 
 The event adapter (``fusion="adapter"``): the event frame E goes through the image encoder's own
 patch embedding and position embedding (shared weights, E^(0) = P(E), F^(0) = P(I)), then through
@@ -33,11 +34,30 @@ from timm.models.vision_transformer import Block, VisionTransformer
 from torch import Tensor, nn
 
 
+def conv_stem(patch_size: int, dim: int, in_chans: int = 3) -> nn.Sequential:
+    """The convolutional stem of Xiao et al., "Early Convolutions Help Transformers See Better"
+    (NeurIPS 2021): log2(patch_size) stride-2 3x3 convolutions, each followed by GroupNorm
+    and GELU, doubling the channels up to ``dim`` (starting at ``dim / 2**(n-1)``, at least 16),
+    then a 1x1 convolution to ``dim``. (B, in_chans, H, W) -> (B, dim, H / patch_size,
+    W / patch_size), as timm's linear patch projection. GroupNorm rather than BatchNorm: the
+    adapter sends APS and event frames, whose statistics differ, through the same stem."""
+    n = patch_size.bit_length() - 1
+    layers: list[nn.Module] = []
+    channels = in_chans
+    for k in range(n):
+        out = max(16, dim >> (n - 1 - k))
+        layers += [nn.Conv2d(channels, out, 3, stride=2, padding=1, bias=False), nn.GroupNorm(8, out), nn.GELU()]
+        channels = out
+    layers.append(nn.Conv2d(channels, dim, 1))
+    return nn.Sequential(*layers)
+
+
 def build_vit(config) -> VisionTransformer:
     """The configured ViT: ``(image_height, image_width)`` input, ``patch_size`` patches,
-    ``vit_dim`` x ``vit_depth`` blocks of ``vit_heads`` heads, no class token, mean pooling,
-    no classifier (``num_classes=0``)."""
-    return VisionTransformer(
+    ``vit_dim`` x ``vit_depth`` blocks of ``vit_heads`` heads, no class token, no classifier
+    (``num_classes=0``); with ``patch_embed="conv_stem"`` the patch projection is
+    :func:`conv_stem`."""
+    vit = VisionTransformer(
         img_size=(config.image_height, config.image_width),
         patch_size=config.patch_size,
         embed_dim=config.vit_dim,
@@ -48,6 +68,9 @@ def build_vit(config) -> VisionTransformer:
         global_pool="avg",
         num_classes=0,
     )
+    if config.patch_embed == "conv_stem":
+        vit.patch_embed.proj = conv_stem(config.patch_size, config.vit_dim)
+    return vit
 
 
 def load_vision_weights(vit: VisionTransformer, path: str | Path) -> list[str]:
@@ -102,15 +125,29 @@ class Fuse(nn.Module):
 
 
 class EvlaEncoder(nn.Module):
-    """Image tokens -> one pooled feature vector (B, vit_dim); with ``adapter=True`` also the
+    """Image(s) -> one feature vector (B, ``feature_dim``); with ``adapter=True`` also the
     event branch and the Fuse MLPs (module docstring). The image-only parameters are named as in
-    the encoder without the adapter (``vit.*``), so one's state dict loads into the other."""
+    the encoder without the adapter (``vit.*``, ``readout.*``), so one's state dict loads into
+    the other.
+
+    The readout (``config.pooling``): ``"mean"``: timm's mean pooling, ``feature_dim = vit_dim``;
+    ``"flatten"``: the final-normed tokens, each projected to ``token_dim`` channels, concatenated
+    in grid order, ``feature_dim = tokens * token_dim``: the head keeps where in the frame each
+    token was (a mean over tokens keeps it only as far as the position embedding survives the
+    average)."""
 
     def __init__(self, config, adapter: bool):
         super().__init__()
         self.vit = build_vit(config)
         if config.pretrained_vision_weights:
             load_vision_weights(self.vit, config.pretrained_vision_weights)
+        tokens = self.vit.patch_embed.num_patches
+        if config.pooling == "flatten":
+            self.readout = nn.Linear(config.vit_dim, config.token_dim)
+            self.feature_dim = tokens * config.token_dim
+        else:
+            self.readout = None
+            self.feature_dim = config.vit_dim
         self.fusion_depths = list(config.fusion_depths) if adapter else []
         if adapter:
             dim = config.vit_dim
@@ -127,8 +164,10 @@ class EvlaEncoder(nn.Module):
         return v.norm_pre(v.patch_drop(v._pos_embed(v.patch_embed(x))))
 
     def pool(self, tokens: Tensor) -> Tensor:
-        """Final norm and timm's mean-pooling head (``pre_logits``): (B, N, dim) -> (B, dim)."""
-        return self.vit.forward_head(self.vit.norm(tokens), pre_logits=True)
+        """Final norm and the readout (class docstring): (B, N, dim) -> (B, feature_dim)."""
+        if self.readout is None:
+            return self.vit.forward_head(self.vit.norm(tokens), pre_logits=True)
+        return self.readout(self.vit.norm(tokens)).flatten(1)
 
     def forward(self, image: Tensor, events: Tensor | None = None) -> Tensor:
         f = self.embed(image)

@@ -9,7 +9,7 @@ batch is the pre-processor's output: images (B, 3, H, W) float in [0, 1] under
 (B, chunk_size, 6) normalised (plus optional ``action_is_pad`` (B, chunk_size) bool).
 
 The model (:class:`EvlaModel`): the encoder of :mod:`.encoder` on the fusion mode's image
-input(s) -> pooled feature (B, vit_dim); concatenated with the normalised state -> an MLP head
+input(s) -> feature vector (B, feature_dim: the flattened token readout by default); concatenated with the normalised state -> an MLP head
 -> chunk_size x 6 normalised actions; L1 loss (as ACT's, over non-padded steps).
 
 Fusion modes (``config.fusion``; paper Sec. 3.4):
@@ -81,7 +81,7 @@ class EvlaModel(nn.Module):
         super().__init__()
         self.config = config
         self.encoder = EvlaEncoder(config, adapter=config.fusion == "adapter")
-        d, h = config.vit_dim, config.head_hidden_dim
+        d, h = self.encoder.feature_dim, config.head_hidden_dim
         self.head = nn.Sequential(
             nn.Linear(d + STATE_DIM, h),
             nn.GELU(),
@@ -91,7 +91,7 @@ class EvlaModel(nn.Module):
         )
 
     def features(self, batch: dict[str, Tensor], drop_image: Tensor | None = None) -> Tensor:
-        """The pooled visual feature (B, vit_dim). ``drop_image``: (B,) bool, adapter only:
+        """The visual feature (B, encoder.feature_dim). ``drop_image``: (B,) bool, adapter only:
         samples whose APS frame is replaced by a black frame."""
         keys = self.config.image_keys
         first = batch[keys[0]]

@@ -1,0 +1,103 @@
+"""Export a trained run's newest checkpoint as a small, self-describing policy folder.
+
+    evla-train --dataset data/demos --out runs/image --steps 4000 --export policies/checkpoints/image_only
+
+The export is :func:`~evla_sim.policies.evla.processor_evla.save_evla_checkpoint`'s folder
+(it loads with ``load_evla_checkpoint``, ``EvlaPolicy.from_pretrained`` and the recipe factory
+``make_evla_policy``) with the weights stored in half precision (``model.safetensors``,
+float16: half the size; they load back into the float32 model, and the actions of the loaded
+policy differ from the float32 run's by float16 rounding of the weights), plus
+``training.json``: what was trained on what, for how long, and to which loss. The
+optimizer state and RNG states of the run's checkpoint are left out (they serve ``--resume``,
+not scoring).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from safetensors.torch import load_file, save_file
+
+from evla_sim.policies.evla.processor_evla import load_evla_checkpoint
+from evla_sim.provenance import git_commit
+from evla_sim.train.cache import TrainingCache
+
+WEIGHTS_FILE = "model.safetensors"
+TRAINING_FILE = "training.json"
+FINAL_LOSS_STEPS = 100
+"""The reported final loss is the mean over this many last steps (the per-step loss is noisy)."""
+
+
+def _loss_rows(run: Path) -> list[tuple[int, float, float]]:
+    path = run / "loss.csv"
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [(int(r[0]), float(r[1]), float(r[2])) for r in list(csv.reader(f))[1:] if r]
+
+
+def _journal_sha256(dataset: Path) -> str | None:
+    """SHA-256 of the dataset's episode journal (``meta/evla_sim/episodes.jsonl``: every
+    attempt's slot, seed, settings and outcome), which identifies a deterministic recording."""
+    path = dataset / "meta" / "evla_sim" / "episodes.jsonl"
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def training_summary(run: Path, cache: TrainingCache, batch_size: int, lr_schedule: str) -> dict:
+    """The facts of a run: the dataset and cache identity, steps, the final loss (mean
+    of the last :data:`FINAL_LOSS_STEPS` steps, normalised action units), the summed seconds per
+    step (data + model, from ``loss.csv``), and the parameter count."""
+    rows = _loss_rows(run)
+    tail = [loss for _, loss, _ in rows[-FINAL_LOSS_STEPS:]]
+    return {
+        "dataset": Path(cache.manifest["dataset"]).name,
+        "dataset_journal_sha256": _journal_sha256(Path(cache.manifest["dataset"])),
+        "dataset_episodes": cache.manifest.get("episodes"),
+        "dataset_frames": len(cache),
+        "cache_hash": cache.manifest.get("hash"),
+        "steps": rows[-1][0] if rows else 0,
+        "batch_size": batch_size,
+        "lr_schedule": lr_schedule,
+        "final_loss": sum(tail) / len(tail) if tail else None,
+        "train_seconds": round(sum(s for _, _, s in rows), 1),
+        "seconds_per_step": round(sum(s for _, _, s in rows) / len(rows), 4) if rows else None,
+        "commit": git_commit(),
+    }
+
+
+def export_policy(checkpoint: str | Path, dst: str | Path, summary: dict) -> Path:
+    """Write ``checkpoint`` (a run's ``pretrained_model`` folder) to ``dst`` with float16 weights
+    and ``training.json`` (``summary`` plus the policy config and the parameter count); written into a temporary folder
+    and renamed, replacing an older export. Returns ``dst``."""
+    checkpoint, dst = Path(checkpoint), Path(dst)
+    policy, _, _ = load_evla_checkpoint(checkpoint, device="cpu")  # proves the checkpoint loads
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", dir=dst.parent))
+    try:
+        for item in checkpoint.iterdir():
+            if item.is_file():
+                shutil.copy2(item, tmp / item.name)
+        weights = load_file(str(checkpoint / WEIGHTS_FILE))
+        half = {k: (v.half() if v.is_floating_point() else v).contiguous() for k, v in weights.items()}
+        save_file(half, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
+        config = json.loads((checkpoint / "config.json").read_text())
+        info = {
+            **summary,
+            "config": config,
+            "parameters": sum(p.numel() for p in policy.parameters()),
+            "weights_dtype": "float16",
+        }
+        (tmp / TRAINING_FILE).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n")
+        if dst.exists():
+            shutil.rmtree(dst)
+        os.replace(tmp, dst)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return dst
