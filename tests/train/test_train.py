@@ -279,3 +279,95 @@ def test_an_export_is_half_precision_and_acts_as_the_checkpoint(dataset, tmp_pat
     assert not torch.equal(a, b) and torch.allclose(a, b, atol=2e-2)
     assert main([*argv, "--steps", "6", "--resume", "--lr-schedule", "constant"]) == 2
     assert "lr_schedule 'cosine'" in capsys.readouterr().err
+
+
+class _Spy:
+    """The recorded expert's actions, while an EvlaRolloutPolicy of ``config`` (re-planning at
+    every step) builds its model input from the same observation; keeps those inputs."""
+
+    def __init__(self, env, config):
+        from evla_sim.experts import for_env
+        from evla_sim.policies.evla.modeling_evla import EvlaPolicy
+        from evla_sim.policies.evla.processor_evla import make_evla_pre_post_processors
+        from evla_sim.policies.evla.rollout_policy import EvlaRolloutPolicy
+
+        self.expert = for_env(env)
+        pre, post = make_evla_pre_post_processors(config)
+        cfg = env.unwrapped.sensor_config
+        self.learned = EvlaRolloutPolicy(
+            EvlaPolicy(config), self._keep(pre), post, config.event_frame_spec,
+            sensor=(cfg.height, cfg.width, cfg.bayer), clock=lambda: env.unwrapped.time_us,
+        )  # fmt: skip
+        self.event_frame = config.event_frame_spec
+        self.config, self.clock = config, lambda: env.unwrapped.time_us
+        self.inputs: list[dict] = []
+        self.events_only: list[torch.Tensor] = []
+
+    def _keep(self, pre):
+        def keep(model_input):
+            self.inputs.append({k: v.clone() for k, v in model_input.items()})
+            return pre(model_input)
+
+        return keep
+
+    def reset(self):
+        self.expert.reset()
+        self.learned.reset()
+
+    @property
+    def done(self):
+        return self.expert.done
+
+    queued_actions = 0
+
+    def __call__(self, obs):
+        self.learned(obs)
+        if self.config.fusion == "overlay":  # the model pixels that the events alone decide
+            builder, image = self.learned._overlay, np.asarray(obs["image"])
+            black, white = (
+                observation_to_model_input(
+                    {"overlay": builder.overlay(np.full_like(image, v), int(self.clock())), "state": obs["state"]},
+                    self.config,
+                )[OVERLAY_KEY]
+                for v in (0, 255)
+            )
+            self.events_only.append((black == white).all(0))
+        return self.expert(obs)
+
+
+@pytest.mark.parametrize("fusion", ["adapter", "overlay"])
+def test_the_env_gives_the_policy_the_frames_its_training_data_holds(dataset, tmp_path, fusion):
+    """Replaying the first recorded episode in a fresh env (the journal's seed, options and env
+    settings; the same expert) through an EvlaRolloutPolicy: at every step the event input it
+    builds equals the training cache's row exactly (the event frame; the overlay's pixels that
+    the events alone decide), and its APS frame (the overlay's other pixels) matches the decoded AV1 video to within the codec's error."""
+    from evla_sim.data.recorder import GRACE_STEPS_AFTER_EXPERT_DONE
+
+    config = tiny(fusion, dataset, n_action_steps=1)
+    cache = build_cache(dataset, config, tmp_path / "cache", progress=False)
+    journal = [json.loads(line) for line in (dataset / "meta/evla_sim/episodes.jsonl").read_text().splitlines()]
+    first = next(r for r in journal if r["status"] == "ok" and r["episode_index"] == 0)
+    env = gym.make(first["task"], **first["env_kwargs"])
+    try:
+        spy = _Spy(env, config)
+        outcome = run_episode(env, spy, seed=first["seed"], options=first["reset_options"],
+                              event_frame=config.event_frame_spec,
+                              done_grace_steps=GRACE_STEPS_AFTER_EXPERT_DONE)  # fmt: skip
+    finally:
+        env.close()
+    rows = np.flatnonzero(cache.episode_index == 0)
+    assert outcome.is_success and len(spy.inputs) == len(rows) == first["frames"]
+    aps_error = []
+    for step, row in enumerate(rows):
+        stored, seen = cache.batch(np.array([row])), spy.inputs[step]
+        assert torch.equal(stored[STATE_KEY][0], seen[STATE_KEY]), step
+        if fusion == "adapter":
+            assert torch.equal(stored[EVENT_FRAME_KEY][0], seen[EVENT_FRAME_KEY]), step
+            aps_error.append((stored[IMAGE_KEY][0] - seen[IMAGE_KEY]).abs().mean())
+        else:
+            mine, theirs, painted = seen[OVERLAY_KEY], stored[OVERLAY_KEY][0], spy.events_only[step]
+            assert torch.equal(mine[:, painted], theirs[:, painted]), step
+            aps_error.append((mine - theirs)[:, ~painted].abs().mean())
+    if fusion == "overlay":
+        assert sum(int(p.sum()) for p in spy.events_only) > 0  # events painted some pixels
+    assert float(torch.stack(aps_error).mean()) < 2 / 255  # AV1's error on the APS frame, in [0, 1] units
