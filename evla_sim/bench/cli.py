@@ -196,7 +196,7 @@ def _alpha(value: str) -> float:
 
 
 def _speed(args: argparse.Namespace) -> int:
-    from evla_sim.bench import env_bench, sensor_bench
+    from evla_sim.bench import env_bench, policy_bench, sensor_bench
 
     sensor = sensor_bench.speed_figures(sensor_bench.SensorBenchConfig(speed_repeats=30))
     env = env_bench.run(env_bench.EnvBenchConfig(steps=args.steps), progress=not args.no_progress)
@@ -217,7 +217,15 @@ def _speed(args: argparse.Namespace) -> int:
     for label, ours, ref, what in rows:
         print(f"{label:<26}{ours:>10.3f}{ref:>11.3f}{ours / ref:>8.2f}  {target_of[label]:<14}{what}")
     print(f"renderer: {env['gl_renderer']} (LP_NUM_THREADS={env['lp_num_threads'] or 'unset'})")
-    print("policy inference: no learned policy recipe exists yet (policies/ holds only the scripted expert)")
+    policies = policy_bench.run(cfg=policy_bench.PolicyBenchConfig(threads=1))
+    if not policies:
+        print("policy inference: no learned policy recipe in policies/ (none names a checkpoint)")
+    for p in policies:
+        print(
+            f"policy inference, {p['recipe']} ({p['fusion']}, {p['parameters'] / 1e6:.2f} M parameters): "
+            f"{p['median_ms']:.1f} ms per chunk (p90 {p['p90_ms']:.1f}) on {p['threads']} thread; "
+            f"target <= {p['target_ms']:.0f} ms"
+        )
     if args.json:
         _write_json_atomic(
             Path(args.json),
@@ -225,6 +233,7 @@ def _speed(args: argparse.Namespace) -> int:
                 "benchmark": "speed",
                 "sensor": sensor,
                 "env": env,
+                "policies": policies,
                 "rows": [dict(zip(("figure", "ours", "reference", "reference_is"), r)) for r in rows],
             },
         )

@@ -401,6 +401,38 @@ def test_an_entry_point_recipe_runs_the_family(tmp_path):
     assert outcome.steps == 2
 
 
+def test_a_recipe_with_a_checkpoint_scores_and_times_it(tmp_path):
+    """A recipe naming a checkpoint folder (relative to the recipe file) gets that checkpoint's
+    policy, hashed into its identity; evla-bench speed's timing runs it on real observations."""
+    from evla_sim.bench.policy_bench import PolicyBenchConfig, time_recipe
+
+    config = tiny("overlay")
+    save_evla_checkpoint(tmp_path / "ckpt", make(config), *make_evla_pre_post_processors(config, STATS))
+    recipe = {
+        "name": "tiny_overlay",
+        "kind": "entry_point",
+        "description": "untrained tiny overlay (tests)",
+        "event_frame": config.event_frame,
+        "checkpoint": "ckpt",
+        "entry_point": "evla_sim.policies.evla.rollout_policy:make_evla_policy",
+        "options": {},
+    }
+    path = tmp_path / "tiny_overlay.json"
+    path.write_text(json.dumps(recipe))
+    loaded = load_recipe(str(path))
+    assert loaded.checkpoint == str(tmp_path / "ckpt")
+    env = gym.make("EVLA/PickPlace-v0", width=86, height=64)
+    try:
+        policy = make_policy(loaded, env)
+    finally:
+        env.close()
+    assert policy.fusion == "overlay" and policy.parameter_count == n_params(make(config))
+    timing = time_recipe(str(path), PolicyBenchConfig(steps=4, warmup=1))
+    assert timing["fusion"] == "overlay" and timing["chunks"] == 3 and 0 < timing["median_ms"] <= timing["p90_ms"]
+    (tmp_path / "ckpt" / "model.safetensors").write_bytes(b"changed")
+    assert load_recipe(str(path)).sha256 != loaded.sha256
+
+
 def test_a_checkpoint_drives_the_env(tmp_path):
     config = tiny("events")
     policy = make(config)

@@ -83,6 +83,18 @@ class EvlaRolloutPolicy:
     def queued_actions(self) -> int:
         return self.policy.queued_actions
 
+    def replan(self) -> None:
+        """Drop the queued actions (the event window is kept): the next call predicts a new chunk."""
+        self.policy.reset()
+
+    @property
+    def fusion(self) -> str:
+        return self.policy.config.fusion
+
+    @property
+    def parameter_count(self) -> int:
+        return sum(p.numel() for p in self.policy.parameters())
+
     def __call__(self, obs: dict[str, Any]) -> np.ndarray:
         if self._overlay is not None:
             if "events" not in obs:
