@@ -205,13 +205,23 @@ def execute(
         _execute_ray(jobs, on_result, workers, address, retries, runner)
 
 
+def init_worker(workers: int) -> None:
+    """Set up one of ``workers`` episode processes sharing this machine's CPUs, before its first
+    render or torch import: llvmpipe threads (:func:`evla_sim.sim.render_threads.default_render_threads`)
+    and, unless the user set it, ``OMP_NUM_THREADS`` = ``max(1, cpus // workers)``, the
+    intra-op threads torch starts with (https://pytorch.org/docs/stable/notes/cpu_threading_torchscript_inference.html),
+    so that learned policies in W workers do not run W x C threads on C cores."""
+    from evla_sim.sim.render_threads import default_render_threads
+
+    default_render_threads(workers)
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // workers)))
+
+
 def _execute_pool(jobs, on_result, workers, retries, runner) -> None:
     """A spawn-context process pool. When a worker dies the pool breaks and every job in flight
     fails with it: each of those is charged one attempt (the culprit cannot be told apart), the
     pool is rebuilt, and the jobs not yet finished run again."""
     import multiprocessing
-
-    from evla_sim.sim.render_threads import default_render_threads
 
     attempts = {job.key: 0 for job in jobs}
     queue = list(jobs)
@@ -219,7 +229,7 @@ def _execute_pool(jobs, on_result, workers, retries, runner) -> None:
         pool = ProcessPoolExecutor(
             max_workers=workers,
             mp_context=multiprocessing.get_context("spawn"),
-            initializer=default_render_threads,  # llvmpipe threads per worker (evla_sim.sim.render_threads)
+            initializer=init_worker,  # llvmpipe and torch threads per worker
             initargs=(workers,),
         )
         futures = {pool.submit(runner, job): job for job in queue}
@@ -261,10 +271,9 @@ def _execute_pool(jobs, on_result, workers, retries, runner) -> None:
 def _call(runner: Callable[[Job], dict], job: Job) -> dict:
     """A plain function for Ray to wrap (``runner`` may be a ``functools.partial``). Ray runs one
     task per CPU, so each worker process rasterises in its rendering thread unless the user set
-    ``LP_NUM_THREADS`` (see :mod:`evla_sim.sim.render_threads`)."""
-    from evla_sim.sim.render_threads import default_render_threads
-
-    default_render_threads(os.cpu_count() or 1)
+    ``LP_NUM_THREADS`` (see :mod:`evla_sim.sim.render_threads`), with one torch thread
+    (:func:`init_worker`)."""
+    init_worker(os.cpu_count() or 1)
     return runner(job)
 
 

@@ -44,3 +44,20 @@ def test_pool_workers_get_the_default_before_they_render():
         cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))),
     )
     assert out.stdout.strip() == str(llvmpipe_threads(2))
+
+
+def test_sweep_workers_share_the_cores_with_torch(monkeypatch):
+    """The sweep's worker initialiser gives torch cpus // workers threads (at least 1) unless
+    the user set OMP_NUM_THREADS."""
+    from evla_sim.bench.sweep import init_worker
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.delenv(VARIABLE, raising=False)
+    init_worker(os.cpu_count() or 1)
+    assert os.environ["OMP_NUM_THREADS"] == "1" and os.environ[VARIABLE] == "0"
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    init_worker(1)
+    assert os.environ["OMP_NUM_THREADS"] == str(os.cpu_count() or 1)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    init_worker(1)
+    assert os.environ["OMP_NUM_THREADS"] == "3"
