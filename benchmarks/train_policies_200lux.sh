@@ -9,7 +9,9 @@
 # recovery episodes from random poses), the paper's per-lux count, regenerated deterministically
 # under data/ (not committed). Each policy trains STEPS steps (default 4000, batch 32) into
 # runs/<name>_200lux/ and is exported (float16 weights + training.json) to
-# policies/checkpoints/<name>_200lux/, the folder its recipe names.
+# policies/checkpoints/<name>_200lux/, the folder its recipe names. THREADS=N sets torch's
+# threads (default: all cores); the committed policies trained image_only and overlay side by
+# side with THREADS=1, then adapter with the default.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PYENV_VERSION="${PYENV_VERSION:-3.12.1}" MUJOCO_GL="${MUJOCO_GL:-egl}"
@@ -26,7 +28,7 @@ for name in "${@:-image_only overlay adapter}"; do
         fusion="${fusion_of[$one]:?unknown policy $one (image_only, overlay or adapter)}"
         out="runs/${one}_200lux"
         train=("$bin/evla-train" --dataset "$data" --out "$out" --steps "$steps" --batch-size 32
-               --checkpoint-every 250 --export "policies/checkpoints/${one}_200lux")
+               --checkpoint-every 250 --export "policies/checkpoints/${one}_200lux" ${THREADS:+--threads "$THREADS"})
         if compgen -G "$out/checkpoints/[0-9]*/training_state.pt" >/dev/null; then
             "${train[@]}" --resume
         else

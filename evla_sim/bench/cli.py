@@ -122,6 +122,8 @@ def _run(args: argparse.Namespace) -> int:
 
     try:
         preset = get_preset(args.preset)
+        if args.lux is not None:
+            preset = preset.with_lux(args.lux)
         configs = None if args.configs == "all" else _parse_configs(args.configs)
         env_kwargs = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
         out = Path(args.out or f"evla-runs/{args.preset}")
@@ -319,6 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--task", type=_check_task, nargs="+", default=None, help="default: the preset's tasks")
     run.add_argument("--configs", default="all", help="fixed configurations: 'all' or e.g. 0,3,7")
+    run.add_argument(
+        "--lux", type=_lux, nargs="+", default=None, help="run only the preset's conditions at these lux levels"
+    )
     run.add_argument("--seeds", type=int, nargs="+", default=[0], help="reset seeds per configuration")
     run.add_argument("--random", type=int, default=0, metavar="N", help="N random spawns per cell instead")
     run.add_argument("--executor", choices=["inprocess", "pool", "ray"], default="pool")

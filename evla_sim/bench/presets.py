@@ -7,6 +7,7 @@ policy recipe given; see :class:`~evla_sim.events.EventFrameSpec`).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 from evla_sim.events.spec import EventFrameSpec
@@ -44,6 +45,18 @@ class Preset:
     conditions: tuple[Condition, ...]
     variants: tuple[Variant, ...] = (Variant(),)
     tasks: tuple[str, ...] = ("EVLA/PickPlace-v0",)
+
+    def with_lux(self, lux: list[float] | tuple[float, ...]) -> Preset:
+        """This preset restricted to its conditions at the given illuminances (lux), in the
+        preset's order. Raises ValueError naming a level the preset does not have."""
+        have = [c.lux for c in self.conditions]
+        missing = [lx for lx in lux if lx not in have]
+        if missing:
+            raise ValueError(
+                f"preset {self.name!r} has no condition at {', '.join(f'{lx:g}' for lx in missing)} lux; "
+                f"its levels: {', '.join(f'{lx:g}' for lx in have)}"
+            )
+        return dataclasses.replace(self, conditions=tuple(c for c in self.conditions if c.lux in lux))
 
 
 def _lux(*levels: float) -> tuple[Condition, ...]:

@@ -215,6 +215,33 @@ def init_worker(workers: int) -> None:
 
     default_render_threads(workers)
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // workers)))
+    _exit_with_parent()
+
+
+_watching_parent = False
+PARENT_POLL_S = 1.0
+"""How often a pool worker checks that the sweep that started it is still alive (s)."""
+
+
+def _exit_with_parent() -> None:
+    """End this worker process when its parent (the sweep) is gone: a daemon thread polls the
+    parent's pid every :data:`PARENT_POLL_S` seconds. Without it, killing ``evla-bench run``
+    leaves its spawn-pool workers running their episodes to the end, orphaned."""
+    import threading
+
+    global _watching_parent
+    if _watching_parent:  # once per process (Ray reuses its workers for many tasks)
+        return
+    _watching_parent = True
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="evla-exit-with-parent", daemon=True).start()
 
 
 def _execute_pool(jobs, on_result, workers, retries, runner) -> None:

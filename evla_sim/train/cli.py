@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
         from evla_sim.train.export import export_policy, training_summary
 
         summary = training_summary(args.out, cache, args.batch_size, result.lr_schedule)
-        export_policy(result.checkpoint, args.export, summary)
+        export_policy(result.checkpoint, args.export, summary, run=args.out)
         print(f"evla-train: exported {result.checkpoint} to {args.export}", file=sys.stderr)
     print(
         f"evla-train: step {result.step}, checkpoint {result.checkpoint}, "

@@ -7,7 +7,8 @@ The export is :func:`~evla_sim.policies.evla.processor_evla.save_evla_checkpoint
 ``make_evla_policy``) with the weights stored in half precision (``model.safetensors``,
 float16: half the size; they load back into the float32 model, and the actions of the loaded
 policy differ from the float32 run's by float16 rounding of the weights), plus
-``training.json``: what was trained on what, for how long, and to which loss. The
+``training.json``: what was trained on what, for how long, and to which loss, and the run's
+loss curve (``loss.csv``, ``loss.png``). The
 optimizer state and RNG states of the run's checkpoint are left out (they serve ``--resume``,
 not scoring).
 """
@@ -30,6 +31,7 @@ from evla_sim.train.cache import TrainingCache
 
 WEIGHTS_FILE = "model.safetensors"
 TRAINING_FILE = "training.json"
+LOSS_FILES = ("loss.csv", "loss.png")
 FINAL_LOSS_STEPS = 100
 """The reported final loss is the mean over this many last steps (the per-step loss is noisy)."""
 
@@ -71,9 +73,10 @@ def training_summary(run: Path, cache: TrainingCache, batch_size: int, lr_schedu
     }
 
 
-def export_policy(checkpoint: str | Path, dst: str | Path, summary: dict) -> Path:
+def export_policy(checkpoint: str | Path, dst: str | Path, summary: dict, run: str | Path | None = None) -> Path:
     """Write ``checkpoint`` (a run's ``pretrained_model`` folder) to ``dst`` with float16 weights
-    and ``training.json`` (``summary`` plus the policy config and the parameter count); written into a temporary folder
+    and ``training.json`` (``summary`` plus the policy config and the parameter count), and the
+    run's ``loss.csv`` and ``loss.png`` when ``run`` is given; written into a temporary folder
     and renamed, replacing an older export. Returns ``dst``."""
     checkpoint, dst = Path(checkpoint), Path(dst)
     policy, _, _ = load_evla_checkpoint(checkpoint, device="cpu")  # proves the checkpoint loads
@@ -83,6 +86,9 @@ def export_policy(checkpoint: str | Path, dst: str | Path, summary: dict) -> Pat
         for item in checkpoint.iterdir():
             if item.is_file():
                 shutil.copy2(item, tmp / item.name)
+        for name in LOSS_FILES if run is not None else ():
+            if (Path(run) / name).is_file():
+                shutil.copy2(Path(run) / name, tmp / name)
         weights = load_file(str(checkpoint / WEIGHTS_FILE))
         half = {k: (v.half() if v.is_floating_point() else v).contiguous() for k, v in weights.items()}
         save_file(half, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})

@@ -279,3 +279,52 @@ def test_a_policy_that_reads_no_events_is_noted_not_silently_repeated(tmp_path):
     )
     assert all(r["event_frame"] is None for r in result["records"])
     assert any("scripted_expert reads no event frame" in n for n in result["notes"])
+
+
+def test_a_preset_can_be_cut_to_some_lux_levels():
+    smoke = get_preset("smoke")
+    assert [c.lux for c in smoke.with_lux([20.0]).conditions] == [20.0]
+    assert smoke.with_lux([20.0, 200.0]).conditions == smoke.conditions  # the preset's order
+    with pytest.raises(ValueError, match="preset 'smoke' has no condition at 30 lux; its levels: 200, 20"):
+        smoke.with_lux([30.0])
+
+
+def test_killing_a_sweep_ends_its_pool_workers(tmp_path):
+    """SIGKILL to a pool sweep: its spawn workers notice their parent is gone and exit, instead
+    of running their episodes to the end as orphans."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import os, sys\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "import multiprocessing\n"
+        "from evla_sim.bench.sweep import init_worker\n"
+        "pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'), initializer=init_worker,"
+        " initargs=(1,))\n"
+        "print(pool.submit(os.getpid).result(), flush=True)\n"
+        "pool.submit(__import__('time').sleep, 600)\n"
+        "__import__('time').sleep(600)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    worker = int(parent.stdout.readline())
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            break
+        try:
+            with open(f"/proc/{worker}/stat") as f:  # a zombie has exited; its reaper may be slow
+                if f.read().split(") ")[1].startswith("Z"):
+                    break
+        except FileNotFoundError:
+            break
+        time.sleep(0.2)
+    else:
+        os.kill(worker, signal.SIGKILL)
+        raise AssertionError(f"pool worker {worker} outlived its killed parent by 20 s")

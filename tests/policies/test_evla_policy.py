@@ -188,7 +188,7 @@ def test_the_patch_embeddings_and_readouts_give_their_shapes(patch_embed, poolin
 
 def test_the_fusion_depths_are_evenly_spaced():
     assert evenly_spaced_depths(6, 3) == [2, 4, 6] and evenly_spaced_depths(12, 4) == [3, 6, 9, 12]
-    assert EvlaConfig(fusion="adapter", device="cpu").fusion_depths == [2, 4, 6]
+    assert EvlaConfig(fusion="adapter", device="cpu").fusion_depths == [1, 3, 4]  # the default depth 4
 
 
 @pytest.mark.parametrize("rate", [0.5, 0.2])

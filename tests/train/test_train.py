@@ -272,6 +272,7 @@ def test_an_export_is_half_precision_and_acts_as_the_checkpoint(dataset, tmp_pat
     assert info["steps"] == 4 and info["batch_size"] == 8 and info["lr_schedule"] == "cosine"
     assert info["dataset"] == dataset.name and info["dataset_frames"] > 400 and info["final_loss"] > 0
     assert info["parameters"] > 0 and info["config"]["fusion"] == "image"
+    assert (export / "loss.csv").read_text() == (out / "loss.csv").read_text() and (export / "loss.png").is_file()
     full, pre, _ = load_evla_checkpoint(model)
     small, _, _ = load_evla_checkpoint(export)
     batch = pre({IMAGE_KEY: torch.rand(3, 24, 32), STATE_KEY: torch.zeros(6)})

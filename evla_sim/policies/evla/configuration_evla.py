@@ -91,8 +91,10 @@ class EvlaConfig(PreTrainedConfig):
             the dataset statistics (LeRobot's ``NormalizerProcessorStep``).
 
     Encoder (a ``timm.models.vision_transformer.VisionTransformer``, no class token, mean-pooled):
-        vit_dim, vit_depth, vit_heads, patch_size, mlp_ratio: the default 192/6/3/16/4 is a
-            ViT-tiny-like encoder (2.8 M parameters) on 128x96 input (8x6 = 48 tokens).
+        vit_dim, vit_depth, vit_heads, patch_size, mlp_ratio: the default 128/4/4/16/4 (0.91 M
+            encoder parameters with the convolutional stem) on 128x96 input (8x6 = 48 tokens)
+            trains at ~0.21 s per batch-32 step on two CPU cores; ViT-tiny's 192/6/3 costs ~2.5x
+            that (0.53 s).
         patch_embed: ``"conv_stem"`` (default): the patch embedding is a stack of log2(patch_size)
             stride-2 3x3 convolutions (GroupNorm, GELU) and a 1x1 projection, the convolutional
             stem of Xiao et al., "Early Convolutions Help Transformers See Better" (NeurIPS
@@ -155,9 +157,9 @@ class EvlaConfig(PreTrainedConfig):
     image_height: int = 96
     image_width: int = 128
 
-    vit_dim: int = 192
-    vit_depth: int = 6
-    vit_heads: int = 3
+    vit_dim: int = 128
+    vit_depth: int = 4
+    vit_heads: int = 4
     patch_size: int = 16
     mlp_ratio: float = 4.0
     patch_embed: str = "conv_stem"

@@ -1,0 +1,65 @@
+"""The learned policies committed in policies/: each recipe loads its exported checkpoint (small,
+float16, described by its training.json, reading the event frame its recipe names) and drives
+the env through evla-bench, where the windows preset changes the frame it is given."""
+
+import json
+from pathlib import Path
+
+import pytest
+from safetensors.torch import load_file
+
+from evla_sim.bench.presets import Condition, Preset, get_preset
+from evla_sim.bench.run_sweep import run_sweep
+from evla_sim.events import EventFrameSpec
+from evla_sim.policies import available_recipes, load_recipe
+
+LEARNED = {"image_only_200lux": "image", "overlay_200lux": "overlay", "adapter_200lux": "adapter"}
+MAX_CHECKPOINT_BYTES = 10 * 2**20
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def test_the_learned_recipes_are_committed():
+    assert set(LEARNED) <= set(available_recipes())
+
+
+@pytest.mark.parametrize("name", sorted(LEARNED))
+def test_a_committed_checkpoint_is_small_half_precision_and_described(name):
+    recipe = load_recipe(name)
+    folder = Path(recipe.checkpoint)
+    assert sum(p.stat().st_size for p in folder.iterdir()) <= MAX_CHECKPOINT_BYTES
+    assert {str(v.dtype) for v in load_file(str(folder / "model.safetensors")).values()} == {"torch.float16"}
+    info = json.loads((folder / "training.json").read_text())
+    config = json.loads((folder / "config.json").read_text())
+    assert info["config"] == config and config["type"] == "evla" and config["fusion"] == LEARNED[name]
+    assert info["steps"] > 0 and info["final_loss"] > 0 and info["dataset_frames"] > 0 and info["parameters"] > 0
+    if LEARNED[name] == "image":
+        assert recipe.event_frame is None and config["event_frame"] is None
+    else:
+        assert recipe.event_frame == EventFrameSpec.from_dict(config["event_frame"])
+
+
+def test_each_learned_policy_drives_the_env_through_evla_bench(tmp_path):
+    """Three steps per episode at 86x64, two window variants: the event-reading policies are
+    handed each variant's frame (its results row says which), the image-only one is noted."""
+    variants = get_preset("windows").variants[:2]
+    preset = Preset("two-windows", "two window variants", (Condition("200 lux", 200.0),), variants=variants)
+    result = run_sweep(
+        preset,
+        sorted(LEARNED),
+        tmp_path / "run",
+        configs=[0],
+        env_kwargs={"width": 86, "height": 64, "max_episode_steps": 3},
+        executor="inprocess",
+        progress=False,
+    )
+    rows = result["records"]
+    assert len(rows) == 2 * len(LEARNED) and all(r["status"] == "ok" and r["steps"] == 3 for r in rows)
+    for row in rows:
+        name, variant = row["job"]["policy"], row["job"]["variant"]
+        if LEARNED[name] == "image":
+            assert row["event_frame"] is None
+        else:
+            want = load_recipe(name).event_frame.replace(**variant["event_frame"]).resolve(bayer=True)
+            assert row["event_frame"] == want.to_dict()
+    assert any("image_only_200lux reads no event frame" in n for n in result["notes"])
