@@ -39,14 +39,34 @@ def test_a_committed_checkpoint_is_small_half_precision_and_described(name):
         assert recipe.event_frame == EventFrameSpec.from_dict(config["event_frame"])
 
 
-def test_each_learned_policy_drives_the_env_through_evla_bench(tmp_path):
+def _untrained_events_recipe(folder: Path) -> str:
+    """The fourth fusion mode, ``events`` (no committed checkpoint: a diagnostic), untrained and tiny."""
+    tiny = {"image_height": 24, "image_width": 32, "vit_dim": 32, "vit_depth": 2, "vit_heads": 2, "patch_size": 8,
+            "chunk_size": 4, "n_action_steps": 4, "head_hidden_dim": 32}  # fmt: skip
+    recipe = {
+        "name": "tiny_events",
+        "kind": "entry_point",
+        "description": "untrained tiny events-only policy (tests)",
+        "event_frame": EventFrameSpec().resolve(bayer=True).to_dict(),
+        "checkpoint": None,
+        "entry_point": "evla_sim.policies.evla.rollout_policy:make_evla_policy",
+        "options": {"fusion": "events", **tiny},
+    }
+    path = folder / "tiny_events.json"
+    path.write_text(json.dumps(recipe))
+    return str(path)
+
+
+def test_each_fusion_mode_drives_the_env_through_evla_bench(tmp_path):
     """Three steps per episode at 86x64, two window variants: the event-reading policies are
     handed each variant's frame (its results row says which), the image-only one is noted."""
     variants = get_preset("windows").variants[:2]
     preset = Preset("two-windows", "two window variants", (Condition("200 lux", 200.0),), variants=variants)
+    events = _untrained_events_recipe(tmp_path)
+    kinds = {**LEARNED, events: "events"}
     result = run_sweep(
         preset,
-        sorted(LEARNED),
+        [*sorted(LEARNED), events],
         tmp_path / "run",
         configs=[0],
         env_kwargs={"width": 86, "height": 64, "max_episode_steps": 3},
@@ -54,10 +74,10 @@ def test_each_learned_policy_drives_the_env_through_evla_bench(tmp_path):
         progress=False,
     )
     rows = result["records"]
-    assert len(rows) == 2 * len(LEARNED) and all(r["status"] == "ok" and r["steps"] == 3 for r in rows)
+    assert len(rows) == 2 * len(kinds) and all(r["status"] == "ok" and r["steps"] == 3 for r in rows)
     for row in rows:
         name, variant = row["job"]["policy"], row["job"]["variant"]
-        if LEARNED[name] == "image":
+        if kinds[name] == "image":
             assert row["event_frame"] is None
         else:
             want = load_recipe(name).event_frame.replace(**variant["event_frame"]).resolve(bayer=True)
