@@ -172,7 +172,10 @@ def test_unknown_names_list_what_exists():
         execute([], "slurm", print)
     from evla_sim.policies import load_recipe
 
-    with pytest.raises(ValueError, match="unknown policy recipe 'evla_adapter'; available: scripted_expert"):
+    with pytest.raises(
+        ValueError,
+        match="unknown policy recipe 'evla_adapter'; available: adapter_200lux, image_only_200lux, overlay_200lux, scripted_expert",
+    ):
         load_recipe("evla_adapter")
 
 
