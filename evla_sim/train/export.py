@@ -15,33 +15,24 @@ not scoring).
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
-import os
 import shutil
-import tempfile
 from pathlib import Path
 
 from safetensors.torch import load_file, save_file
 
 from evla_sim.policies.evla.processor_evla import load_evla_checkpoint
 from evla_sim.provenance import git_commit
+from evla_sim.train.atomic import atomic_folder
 from evla_sim.train.cache import TrainingCache
+from evla_sim.train.loop import read_losses
 
 WEIGHTS_FILE = "model.safetensors"
 TRAINING_FILE = "training.json"
 LOSS_FILES = ("loss.csv", "loss.png")
 FINAL_LOSS_STEPS = 100
 """The reported final loss is the mean over this many last steps (the per-step loss is noisy)."""
-
-
-def _loss_rows(run: Path) -> list[tuple[int, float, float]]:
-    path = run / "loss.csv"
-    if not path.is_file():
-        return []
-    with path.open() as f:
-        return [(int(r[0]), float(r[1]), float(r[2])) for r in list(csv.reader(f))[1:] if r]
 
 
 def _journal_sha256(dataset: Path) -> str | None:
@@ -55,7 +46,7 @@ def training_summary(run: Path, cache: TrainingCache, batch_size: int, lr_schedu
     """The facts of a run: the dataset and cache identity, steps, the final loss (mean
     of the last :data:`FINAL_LOSS_STEPS` steps, normalised action units), the summed seconds per
     step (data + model, from ``loss.csv``), and the parameter count."""
-    rows = _loss_rows(run)
+    rows = [(int(r[0]), float(r[1]), float(r[2])) for r in read_losses(Path(run) / "loss.csv")]
     tail = [loss for _, loss, _ in rows[-FINAL_LOSS_STEPS:]]
     return {
         "dataset": Path(cache.manifest["dataset"]).name,
@@ -80,9 +71,7 @@ def export_policy(checkpoint: str | Path, dst: str | Path, summary: dict, run: s
     and renamed, replacing an older export. Returns ``dst``."""
     checkpoint, dst = Path(checkpoint), Path(dst)
     policy, _, _ = load_evla_checkpoint(checkpoint, device="cpu")  # proves the checkpoint loads
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", dir=dst.parent))
-    try:
+    with atomic_folder(dst) as tmp:
         for item in checkpoint.iterdir():
             if item.is_file():
                 shutil.copy2(item, tmp / item.name)
@@ -100,10 +89,4 @@ def export_policy(checkpoint: str | Path, dst: str | Path, summary: dict, run: s
             "weights_dtype": "float16",
         }
         (tmp / TRAINING_FILE).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n")
-        if dst.exists():
-            shutil.rmtree(dst)
-        os.replace(tmp, dst)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return dst

@@ -24,7 +24,6 @@ import csv
 import math
 import os
 import shutil
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass
@@ -41,6 +40,7 @@ from evla_sim.policies.evla.processor_evla import (
     make_evla_pre_post_processors,
     save_evla_checkpoint,
 )
+from evla_sim.train.atomic import atomic_folder
 from evla_sim.train.cache import TrainingCache
 
 CHECKPOINTS = "checkpoints"
@@ -120,28 +120,20 @@ def save_checkpoint(
     out: Path, step: int, policy, pre, post, optimizer, keep: int = 2, lr_schedule: str = "cosine"
 ) -> Path:
     """Write the step's checkpoint atomically (temporary folder, then rename); returns its model folder."""
-    root = Path(out) / CHECKPOINTS
-    root.mkdir(parents=True, exist_ok=True)
-    final = root / f"{step:06d}"
-    tmp = Path(tempfile.mkdtemp(prefix=f".{step:06d}.", dir=root))
-    try:
+    final = Path(out) / CHECKPOINTS / f"{step:06d}"
+    with atomic_folder(final) as tmp:
         save_evla_checkpoint(tmp / MODEL_DIR, policy, pre, post)
         torch.save(
             {"step": step, "optimizer": optimizer.state_dict(), "rng": _rng_state(policy), "lr_schedule": lr_schedule},
             tmp / STATE_FILE,
         )
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     for old in checkpoint_dirs(out)[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
     return final / MODEL_DIR
 
 
-def _read_losses(path: Path, up_to: int) -> list[list[str]]:
+def read_losses(path: Path, up_to: int = 2**62) -> list[list[str]]:
+    """The rows (step, loss, seconds, as text) of a ``loss.csv`` up to step ``up_to``; [] if absent."""
     if not path.is_file():
         return []
     with path.open() as f:
@@ -170,7 +162,7 @@ def plot_losses(csv_path: Path, png_path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = _read_losses(csv_path, up_to=2**62)
+    rows = read_losses(csv_path)
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
     if rows:
         ax.plot([int(r[0]) for r in rows], [float(r[1]) for r in rows], lw=1)
@@ -239,7 +231,7 @@ def train(
         optimizer.load_state_dict(state["optimizer"])
         _set_rng_state(policy, state["rng"])
     csv_path = out / "loss.csv"
-    rows = _read_losses(csv_path, start) if resume else []
+    rows = read_losses(csv_path, start) if resume else []
     policy.train()
     n = len(cache)
     last = None
