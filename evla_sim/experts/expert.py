@@ -7,8 +7,10 @@ object poses from `MjData` at every call and returns the next 6 absolute joint t
 LeRobot SO100 units (degrees about mid-range, gripper 0-100), one call per control step
 (`ExpertParams.control_dt_s`, s).
 
-One job: approach above the cube (joint space), descend, close the gripper, lift, carry above
-the target, lower, open, retreat up; after the last job return home. Every move is
+One job: approach above the cube (joint space) with the wrist roll at home, align the jaws with a
+cube face by turning the wrist roll alone (the turn happens where the cube is large in the wrist
+camera's view, so a policy can read the cube's yaw before it acts on it), descend, close the
+gripper, lift, carry above the target, lower, open, retreat up; after the last job return home. Every move is
 minimum-jerk (:mod:`evla_sim.experts.motion`) with capped speeds, so a wrist camera sees
 smooth motion; Cartesian moves are straight lines of the `tcp` site with the fingers down and
 the jaws aligned with a cube face, the open finger clear of the cups and the other cubes
@@ -96,6 +98,7 @@ class PickAndPlaceExpert:
         self._seg: Segment | None = None
         self._q_des = self.data.qpos[self._qadr].copy()
         self._rot = None
+        self._q_align: np.ndarray | None = None  # the pre-grasp pose, wrist rolled
         self._start_job(0)
 
     def _start_job(self, i: int) -> None:
@@ -207,8 +210,13 @@ class PickAndPlaceExpert:
             seed = self._home[:5].copy()
             seed[0] = np.arctan2(pre[1], pre[0])
             q1 = ik.solve_ik(self.model, self.data, pre, rot, q_init=seed).q
-            self._set("approach", self._joint_to(q1, p.gripper_open_rad))
+            self._q_align = q1
+            q_approach = q1.copy()
+            q_approach[4] = self._home[4]  # wrist roll turns above the cube, in "align"
+            self._set("approach", self._joint_to(q_approach, p.gripper_open_rad))
         elif prev == "approach":
+            self._set("align", self._joint_to(self._q_align, p.gripper_open_rad))
+        elif prev == "align":
             pos, rot = self._grasp_pose()  # re-read: the cube may have been nudged
             self._rot = rot
             self._set("descend", self._cart(pos, p.slow_speed_m_s))

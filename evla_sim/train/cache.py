@@ -1,5 +1,5 @@
-"""The one-time training cache: an ``evla-record`` dataset decoded once at the policy's input
-resolution, as memory-mapped uint8 arrays.
+"""The one-time training cache: one or more ``evla-record`` datasets decoded once at the
+policy's input resolution, as memory-mapped uint8 arrays.
 
 Why: LeRobot's ``LeRobotDataset`` with a 40-step ``delta_timestamps`` decodes every column of
 all 40 rows per item (here 40 event PNGs per item, ~12-25 items/s on two cores), which would
@@ -15,13 +15,20 @@ lossless).
 Layout of a cache folder (``CACHE_ROOT/<key>/``, ``key`` = the first 16 hex digits of the
 manifest hash):
 
-* ``manifest.json``: the hash, what it covers (the dataset files' relative paths, sizes and
+* ``manifest.json``: the hash, what it covers (each dataset's files: relative paths, sizes and
   modification times; the input settings: fusion, image size, event-frame spec, enhancement,
-  chunk size), frame count and the dataset statistics of state and action;
+  chunk size), frame and episode counts per dataset, and the statistics of state and action
+  (the datasets' own, pooled by frame count when there are several);
 * ``<image key>.npy``: (N, 3, H, W) uint8, one per ``config.image_keys``;
 * ``state.npy`` (N, 6) float32, ``action.npy`` (N, chunk, 6) float32 (LeRobot SO100 units,
   not normalised), ``action_is_pad.npy`` (N, chunk) bool (True past the episode's end, where
-  the chunk repeats the last action, as LeRobot pads), ``episode_index.npy`` (N,) int64.
+  the chunk repeats the last action, as LeRobot pads), ``episode_index.npy`` (N,) int64: the
+  episode's index in its dataset plus the episode counts of the datasets before it, so episodes
+  of different datasets stay apart (the first dataset keeps its own indices).
+
+Several datasets (for example one per illuminance, recorded side by side, or sim and real
+recordings) are concatenated in the order given; each keeps its own sensor settings (colour
+filter, resolution), and its event input is rebuilt from its own raw events.
 
 A cache is written into a temporary folder and renamed into place, so a killed build leaves
 no half cache; a changed dataset or setting gives another key and so a new build.
@@ -50,7 +57,7 @@ from evla_sim.policies.evla.configuration_evla import EVENT_FRAME_KEY, OVERLAY_K
 from evla_sim.policies.evla.processor_evla import observation_to_model_input
 from evla_sim.robot import step_time_us
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 """Bumped when the cache layout or its contents change (old caches are then rebuilt)."""
 
 VIDEO_BLOCK = 64
@@ -167,11 +174,25 @@ def open_cache(path: Path) -> TrainingCache:
     )
 
 
-def cache_key(dataset_root: Path, config: EvlaConfig) -> tuple[str, dict]:
-    """(sha256 hex, what it covers) for a dataset and a config."""
+def dataset_roots(datasets: str | Path | list[str | Path] | tuple[str | Path, ...]) -> list[Path]:
+    """The dataset folders of ``datasets`` (one path or several) as a list; DatasetError when it
+    is empty or names a folder twice."""
+    roots = [Path(datasets)] if isinstance(datasets, (str, Path)) else [Path(d) for d in datasets]
+    if not roots:
+        raise DatasetError("no dataset given")
+    seen: dict[Path, Path] = {}
+    for root in roots:
+        if root.resolve() in seen:
+            raise DatasetError(f"dataset {str(root)!r} is given twice (as {str(seen[root.resolve()])!r})")
+        seen[root.resolve()] = root
+    return roots
+
+
+def cache_key(datasets: str | Path | list, config: EvlaConfig) -> tuple[str, dict]:
+    """(sha256 hex, what it covers) for one or more datasets and a config."""
     covered = {
         "format": CACHE_FORMAT,
-        "dataset_files": _file_identity(Path(dataset_root)),
+        "dataset_files": [_file_identity(root) for root in dataset_roots(datasets)],
         "inputs": input_settings(config),
     }
     digest = hashlib.sha256(json.dumps(covered, sort_keys=True).encode()).hexdigest()
@@ -200,29 +221,51 @@ def _action_chunks(actions: np.ndarray, chunk: int) -> tuple[np.ndarray, np.ndar
     return actions[np.minimum(idx, n - 1)], idx >= n
 
 
+def pooled_stats(parts: list[tuple[int, dict[str, np.ndarray]]]) -> dict[str, list[float]]:
+    """Mean and standard deviation of the union of several frame sets, from each set's frame
+    count, mean and standard deviation: mean = sum n_i m_i / N and
+    var = sum n_i (s_i^2 + (m_i - mean)^2) / N (population variance, as LeRobot's stats)."""
+    n = np.array([count for count, _ in parts], np.float64)
+    means = np.stack([np.asarray(st["mean"], np.float64).reshape(-1) for _, st in parts])
+    stds = np.stack([np.asarray(st["std"], np.float64).reshape(-1) for _, st in parts])
+    mean = (n[:, None] * means).sum(0) / n.sum()
+    var = (n[:, None] * (stds**2 + (means - mean) ** 2)).sum(0) / n.sum()
+    return {"mean": mean.astype(np.float32).tolist(), "std": np.sqrt(var).astype(np.float32).tolist()}
+
+
 def build_cache(
-    dataset_root: str | Path, config: EvlaConfig, cache_root: str | Path, progress: bool = True
+    datasets: str | Path | list[str | Path],
+    config: EvlaConfig,
+    cache_root: str | Path,
+    progress: bool = True,
 ) -> TrainingCache:
-    """The cache of ``dataset_root`` for ``config`` under ``cache_root``: reused if one with the
-    same hash is there, else built (decoded once; see the module docstring).
+    """The cache of ``datasets`` (one dataset folder or a list, concatenated in order) for
+    ``config`` under ``cache_root``: reused if one with the same hash is there, else built
+    (decoded once; see the module docstring).
 
     Raises:
-        DatasetError: the dataset folder or one of its needed features is missing.
+        DatasetError: a dataset folder or one of its needed features is missing, or a folder is
+            given twice.
     """
-    dataset_root, cache_root = Path(dataset_root), Path(cache_root)
-    read_recording(dataset_root)
-    digest, covered = cache_key(dataset_root, config)
+    roots, cache_root = dataset_roots(datasets), Path(cache_root)
+    for root in roots:
+        read_recording(root)
+    digest, covered = cache_key(roots, config)
     final = cache_root / digest[:16]
     if (final / "manifest.json").is_file() and json.loads((final / "manifest.json").read_text()).get("hash") == digest:
         return open_cache(final)
 
     t0 = time.perf_counter()
-    ds, recording = open_dataset(dataset_root)
-    bayer = bool(recording["settings"]["bayer"])
+    opened = [open_dataset(root) for root in roots]
     spec = config.event_frame_spec
-    cols = ds.hf_dataset.select_columns([EVENTS_INDEX_KEY, STATE_KEY, ACTION_KEY, "episode_index", "frame_index"])
-    table = cols.with_format("numpy")[:]
-    n_total = len(table["episode_index"])
+    tables = [
+        ds.hf_dataset.select_columns(
+            [EVENTS_INDEX_KEY, STATE_KEY, ACTION_KEY, "episode_index", "frame_index"]
+        ).with_format("numpy")[:]
+        for ds, _ in opened
+    ]
+    counts = [len(t["episode_index"]) for t in tables]
+    n_total = sum(counts)
     keys = list(config.image_keys)
     h, w, chunk = config.image_height, config.image_width, config.chunk_size
 
@@ -233,53 +276,40 @@ def build_cache(
             k: np.lib.format.open_memmap(tmp / f"{k}.npy", mode="w+", dtype=np.uint8, shape=(n_total, 3, h, w))
             for k in keys
         }
+        state_all = np.empty((n_total, 6), np.float32)
         action_all = np.empty((n_total, chunk, 6), np.float32)
         pad_all = np.empty((n_total, chunk), bool)
-        store = EventStore(dataset_root)
+        episode_all = np.empty(n_total, np.int64)
         bar = tqdm(total=n_total, desc="evla-train cache", unit="frame", disable=not progress, dynamic_ncols=True)
-        for episode in np.unique(table["episode_index"]):
-            rows = np.flatnonzero(table["episode_index"] == episode)
-            rows = rows[np.argsort(table["frame_index"][rows])]
-            aps = _episode_frames(ds, int(episode), len(rows))
-            events = store.episode(int(episode)) if spec is not None else None
-            builder = None
-            if spec is not None:
-                builder = EventFrameBuilder(spec, aps.shape[1], aps.shape[2], bayer)
-                builder.reset()
-            for j, row in enumerate(rows):
-                obs = {"image": aps[j], "state": table[STATE_KEY][row]}
-                if builder is not None:
-                    a, b = (int(v) for v in table[EVENTS_INDEX_KEY][row])
-                    builder.append(np.asarray(events[a:b]))
-                    t_us = step_time_us(int(table["frame_index"][row]))
-                    if OVERLAY_KEY in keys:
-                        obs["overlay"] = builder.overlay(aps[j], t_us)
-                    if EVENT_FRAME_KEY in keys:
-                        obs["event_frame"] = builder.frame(t_us)
-                model_input = observation_to_model_input(obs, config)
-                for k in keys:
-                    images[k][row] = model_input[k].mul(255.0).round_().to(torch.uint8).numpy()
-                bar.update(1)
-            action_all[rows], pad_all[rows] = _action_chunks(np.asarray(table[ACTION_KEY][rows], np.float32), chunk)
+        row0, episode0, per_dataset = 0, 0, []
+        for root, (ds, recording), table in zip(roots, opened, tables):
+            _cache_dataset(ds, recording, table, EventStore(root), config, images, action_all, pad_all, row0, bar)
+            n = len(table["episode_index"])
+            state_all[row0 : row0 + n] = np.asarray(table[STATE_KEY], np.float32)
+            episode_all[row0 : row0 + n] = np.asarray(table["episode_index"], np.int64) + episode0
+            episodes = len(np.unique(table["episode_index"]))
+            per_dataset.append({"dataset": str(root.resolve()), "frames": n, "episodes": episodes})
+            row0, episode0 = row0 + n, episode0 + int(np.max(table["episode_index"], initial=-1)) + 1
         bar.close()
         for a in images.values():
             a.flush()
         del images
-        np.save(tmp / "state.npy", np.asarray(table[STATE_KEY], np.float32))
+        np.save(tmp / "state.npy", state_all)
         np.save(tmp / "action.npy", action_all)
         np.save(tmp / "action_is_pad.npy", pad_all)
-        np.save(tmp / "episode_index.npy", np.asarray(table["episode_index"], np.int64))
+        np.save(tmp / "episode_index.npy", episode_all)
         stats = {
-            k: {s: np.asarray(ds.meta.stats[k][s], np.float32).reshape(-1).tolist() for s in ("mean", "std")}
+            k: pooled_stats([(n, ds.meta.stats[k]) for n, (ds, _) in zip(counts, opened)])
             for k in (STATE_KEY, ACTION_KEY)
         }
         manifest = {
             "hash": digest,
             "covers": covered,
-            "dataset": str(dataset_root.resolve()),
+            "dataset": per_dataset[0]["dataset"] if len(roots) == 1 else None,
+            "datasets": per_dataset,
             "image_keys": keys,
             "frames": n_total,
-            "episodes": len(np.unique(table["episode_index"])),
+            "episodes": sum(d["episodes"] for d in per_dataset),
             "event_frame_spec": None if spec is None else EventFrameSpec.to_dict(spec),
             "stats": stats,
             "build_seconds": round(time.perf_counter() - t0, 3),
@@ -292,3 +322,37 @@ def build_cache(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return open_cache(final)
+
+
+def _cache_dataset(ds, recording, table, store, config, images, action_all, pad_all, row0, bar) -> None:
+    """Write one dataset's model inputs and action chunks into the cache arrays at rows
+    ``row0 + i`` (``i``: the row in the dataset's ``table``), rebuilding its event input from
+    its raw events (``store``) with its own colour filter."""
+    bayer = bool(recording["settings"]["bayer"])
+    spec = config.event_frame_spec
+    keys = list(config.image_keys)
+    for episode in np.unique(table["episode_index"]):
+        rows = np.flatnonzero(table["episode_index"] == episode)
+        rows = rows[np.argsort(table["frame_index"][rows])]
+        aps = _episode_frames(ds, int(episode), len(rows))
+        events = store.episode(int(episode)) if spec is not None else None
+        builder = None
+        if spec is not None:
+            builder = EventFrameBuilder(spec, aps.shape[1], aps.shape[2], bayer)
+            builder.reset()
+        for j, row in enumerate(rows):
+            obs = {"image": aps[j], "state": table[STATE_KEY][row]}
+            if builder is not None:
+                a, b = (int(v) for v in table[EVENTS_INDEX_KEY][row])
+                builder.append(np.asarray(events[a:b]))
+                t_us = step_time_us(int(table["frame_index"][row]))
+                if OVERLAY_KEY in keys:
+                    obs["overlay"] = builder.overlay(aps[j], t_us)
+                if EVENT_FRAME_KEY in keys:
+                    obs["event_frame"] = builder.frame(t_us)
+            model_input = observation_to_model_input(obs, config)
+            for k in keys:
+                images[k][row0 + row] = model_input[k].mul(255.0).round_().to(torch.uint8).numpy()
+            bar.update(1)
+        chunks, pads = _action_chunks(np.asarray(table[ACTION_KEY][rows], np.float32), config.chunk_size)
+        action_all[row0 + rows], pad_all[row0 + rows] = chunks, pads

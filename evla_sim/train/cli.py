@@ -2,6 +2,7 @@
 dataset.
 
     evla-train --dataset data/demos --out runs/adapter --fusion adapter --steps 3000
+    evla-train --dataset data/bright data/dark --out runs/mix   # two datasets as one
 
 Builds (or reuses) the training cache (:mod:`evla_sim.train.cache`, by default under
 ``OUT/cache``), then runs the loop of :mod:`evla_sim.train.loop`. ``--resume`` continues the
@@ -49,7 +50,13 @@ def _positive_float(text: str) -> float:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="evla-train", description=__doc__.split("\n\n")[0])
-    p.add_argument("--dataset", required=True, type=Path, help="an evla-record dataset folder")
+    p.add_argument(
+        "--dataset",
+        required=True,
+        type=Path,
+        nargs="+",
+        help="one or more evla-record dataset folders (several are trained on as one, in the order given)",
+    )
     p.add_argument("--out", required=True, type=Path, help="output folder (checkpoints, loss.csv, loss.png)")
     p.add_argument("--fusion", choices=FUSIONS, default=None, help="default: the --config-json's, else image")
     p.add_argument("--steps", type=_positive_int, default=2000, help="total training steps")
@@ -82,9 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def make_config(args: argparse.Namespace, recording: dict) -> EvlaConfig:
+def make_config(args: argparse.Namespace, recordings: list[dict]) -> EvlaConfig:
     """The EvlaConfig of the command line: defaults < --config-json < explicit options. The
-    event input defaults to the dataset's stored event-frame spec."""
+    event input defaults to the datasets' stored event-frame spec (UsageError if they differ)."""
     fields: dict = {}
     if args.config_json is not None:
         if not args.config_json.is_file():
@@ -99,8 +106,15 @@ def make_config(args: argparse.Namespace, recording: dict) -> EvlaConfig:
         fields["fusion"] = args.fusion
     if args.seed is not None:
         fields["seed"] = args.seed
-    if fields.setdefault("fusion", "image") != "image":
-        fields.setdefault("event_frame", recording.get("event_frame"))
+    if fields.setdefault("fusion", "image") != "image" and "event_frame" not in fields:
+        stored = [r.get("event_frame") for r in recordings]
+        if any(spec != stored[0] for spec in stored):
+            names = ", ".join(f"{str(d)!r}: {spec}" for d, spec in zip(args.dataset, stored))
+            raise UsageError(
+                f"the datasets record different event frames ({names}); choose one with "
+                '--config-json {"event_frame": {...}}'
+            )
+        fields["event_frame"] = stored[0]
     if args.lr is not None:
         fields["optimizer_lr"] = args.lr
     if args.image_size is not None:
@@ -117,12 +131,12 @@ def make_config(args: argparse.Namespace, recording: dict) -> EvlaConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    from evla_sim.train.cache import DatasetError, build_cache, read_recording
+    from evla_sim.train.cache import DatasetError, build_cache, dataset_roots, read_recording
     from evla_sim.train.loop import checkpoint_dirs, train
 
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
     try:
-        recording = read_recording(args.dataset)
+        recordings = [read_recording(root) for root in dataset_roots(args.dataset)]
     except DatasetError as err:
         raise UsageError(f"--dataset: {err}") from None
     if args.resume:
@@ -148,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
         config = EvlaConfig.from_pretrained(found[-1] / "pretrained_model", local_files_only=True)
         config.device = args.device or "cpu"
     else:
-        config = make_config(args, recording)
+        config = make_config(args, recordings)
     try:
         cache = build_cache(args.dataset, config, args.cache_dir or args.out / "cache", progress=not args.no_progress)
     except DatasetError as err:

@@ -43,14 +43,25 @@ def _journal_sha256(dataset: Path) -> str | None:
 
 
 def training_summary(run: Path, cache: TrainingCache, batch_size: int, lr_schedule: str) -> dict:
-    """The facts of a run: the dataset and cache identity, steps, the final loss (mean
+    """The facts of a run: the datasets' and the cache's identity (``dataset`` names the
+    datasets joined by " + "; ``datasets`` lists each one's journal hash, episodes and frames), steps, the final loss (mean
     of the last :data:`FINAL_LOSS_STEPS` steps, normalised action units), the summed seconds per
     step (data + model, from ``loss.csv``), and the parameter count."""
     rows = [(int(r[0]), float(r[1]), float(r[2])) for r in read_losses(Path(run) / "loss.csv")]
     tail = [loss for _, loss, _ in rows[-FINAL_LOSS_STEPS:]]
+    datasets = [
+        {
+            "name": Path(d["dataset"]).name,
+            "journal_sha256": _journal_sha256(Path(d["dataset"])),
+            "episodes": d["episodes"],
+            "frames": d["frames"],
+        }
+        for d in cache.manifest["datasets"]
+    ]
     return {
-        "dataset": Path(cache.manifest["dataset"]).name,
-        "dataset_journal_sha256": _journal_sha256(Path(cache.manifest["dataset"])),
+        "dataset": " + ".join(d["name"] for d in datasets),
+        "dataset_journal_sha256": datasets[0]["journal_sha256"] if len(datasets) == 1 else None,
+        "datasets": datasets,
         "dataset_episodes": cache.manifest.get("episodes"),
         "dataset_frames": len(cache),
         "cache_hash": cache.manifest.get("hash"),

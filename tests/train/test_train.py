@@ -109,6 +109,40 @@ def test_the_cache_is_built_once_and_rebuilt_on_change(dataset, tmp_path):
     assert not [p for p in (tmp_path / "cache").iterdir() if p.name.startswith(".")]  # no temporary folders left
 
 
+@pytest.fixture(scope="module")
+def dark_dataset(tmp_path_factory):
+    """Two Pick-Place demonstrations at 40 lux, monochrome, storing a 500-event window."""
+    root = tmp_path_factory.mktemp("train") / "dark"
+    slots = paper_mix([TASK], lux=(40.0,), episodes_per_lux=2, recovery_episodes=0)
+    settings = RecordingSettings(width=86, height=64, bayer=False, event_frame=EventFrameSpec(window_size=500))
+    Recorder(root, settings, repo_id=REPO).record(slots, progress=False)
+    return root
+
+
+def test_several_datasets_are_cached_as_their_concatenation(dataset, dark_dataset, tmp_path, capsys):
+    config = tiny("adapter", event_frame=EventFrameSpec().to_dict())
+    both = build_cache([dataset, dark_dataset], config, tmp_path / "cache", progress=False)
+    parts = [build_cache(d, config, tmp_path / "cache", progress=False) for d in (dataset, dark_dataset)]
+    assert both.path not in {p.path for p in parts}
+    assert len(both) == sum(len(p) for p in parts) and both.manifest["episodes"] == 4
+    assert [d["frames"] for d in both.manifest["datasets"]] == [len(p) for p in parts]
+    for key in both.images:  # each dataset's rows, its own colour filter and raw events
+        np.testing.assert_array_equal(both.images[key], np.concatenate([p.images[key] for p in parts]))
+    np.testing.assert_array_equal(both.action, np.concatenate([p.action for p in parts]))
+    np.testing.assert_array_equal(both.state, np.concatenate([p.state for p in parts]))
+    assert sorted(set(both.episode_index.tolist())) == [0, 1, 2, 3]  # the second dataset's episodes follow
+    state = np.asarray(both.state, np.float64)  # pooled statistics = statistics of all frames
+    np.testing.assert_allclose(both.manifest["stats"][STATE_KEY]["mean"], state.mean(0), rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(both.manifest["stats"][STATE_KEY]["std"], state.std(0), rtol=1e-3, atol=1e-3)
+
+    out = tmp_path / "o"  # the stored event frames differ (2000 vs 500 events): the CLI asks which
+    assert main(["--dataset", str(dataset), str(dark_dataset), "--out", str(out), "--fusion", "adapter"]) == 2
+    err = capsys.readouterr().err
+    assert "record different event frames" in err and str(dark_dataset) in err and "Traceback" not in err
+    assert main(["--dataset", str(dataset), str(dataset), "--out", str(out)]) == 2
+    assert "given twice" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("fusion", ["adapter", "overlay", "events"])
 def test_cached_inputs_are_the_env_paths_inputs(dataset, tmp_path, fusion):
     """Each cached frame equals observation_to_model_input of the frame's stored observation
