@@ -10,6 +10,8 @@ Usage::
     evla-bench run --executor ray --address auto     # the same sweep on a Ray cluster
     evla-bench run --preset smoke --rerun rrd/       # ... and one Rerun recording per episode
     evla-bench compare runs/ll benchmarks/results/main   # CI gate: exit 1 if a cell regressed
+    evla-bench pipeline                     # the paper study: record, train, evaluate, tables
+    evla-bench pipeline --status            # what is done, partial, stale or to do
     evla-bench env --json out.json          # env speed (pipeline vs rendering) and memory
     evla-bench speed                        # sensor and env speed, each against its reference
     evla-bench sensors --json out.json      # DAVIS346 calibration, event rates and speed
@@ -159,6 +161,28 @@ def _run(args: argparse.Namespace) -> int:
     )
     print(f"wrote {out}/results.json, results.csv, table.txt, heatmap.png")
     return 0 if result["failed"] == 0 else 1
+
+
+def _pipeline(args: argparse.Namespace) -> int:
+    import signal
+
+    from evla_sim.bench.pipeline import Pipeline, PipelineError
+
+    pipeline = Pipeline(args.root, progress=not args.no_progress)
+    try:
+        if args.status:
+            rows = pipeline.status()
+            print(f"{'stage':<10}{'name':<22}{'status':<10}{'seconds':>9}")
+            for r in rows:
+                secs = "" if r["seconds"] is None else f"{r['seconds']:.0f}"
+                print(f"{r['stage']:<10}{r['name']:<22}{r['status']:<10}{secs:>9}")
+            return 0
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the children on a kill too
+        pipeline.run(tuple(args.stage), args.only, jobs=args.jobs, workers=args.workers)
+    except (ValueError, ImportError, PipelineError) as err:
+        print(f"evla-bench: error: {err}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def _compare(args: argparse.Namespace) -> int:
@@ -367,6 +391,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     compare.add_argument("--json", metavar="FILE", help="also write the comparison as JSON")
     compare.set_defaults(func=_compare)
+
+    from evla_sim.bench.pipeline import STAGES
+
+    pipeline = sub.add_parser(
+        "pipeline",
+        help="the paper study, resumable: record -> train -> evaluate -> tables (in a source checkout)",
+        description="Record the demonstrations, train and export the study's policies, run its sweeps into "
+        "benchmarks/results/ and write the sim-vs-paper tables. Each stage skips what is done for the same "
+        "inputs and resumes what a kill interrupted; see evla_sim.bench.pipeline.",
+    )
+    pipeline.add_argument("--stage", nargs="+", choices=STAGES, default=list(STAGES), help="default: all, in order")
+    pipeline.add_argument(
+        "--only", nargs="+", metavar="NAME", default=None, help="only these datasets/policies/evaluations"
+    )
+    pipeline.add_argument("--jobs", type=int, default=2, help="recordings or trainings at once (default 2)")
+    pipeline.add_argument("--workers", type=int, default=None, help="sweep processes (default: one per core)")
+    pipeline.add_argument("--root", default=".", help="the source checkout (default: the current folder)")
+    pipeline.add_argument("--status", action="store_true", help="print each stage's status and exit")
+    pipeline.add_argument("--no-progress", action="store_true")
+    pipeline.set_defaults(func=_pipeline)
 
     speed = sub.add_parser("speed", help="one table of speed figures, each as a ratio to its reference")
     speed.add_argument("--steps", type=int, default=300, help="env steps to time")

@@ -21,6 +21,10 @@ names one, resolved against the recipe file's folder), which must return a Polic
 score your own policy with ``evla-bench`` without changing evla-sim. The module must be
 importable where the episodes run (installed, or on ``PYTHONPATH`` for the sweep's workers). A benchmark variant
 (:class:`~evla_sim.bench.presets.Variant`) changes fields of the recipe's event-frame spec.
+
+Recipes are found by name in the folders of the ``EVLA_POLICY_PATH`` environment variable
+(``os.pathsep``-separated, searched first, in order) and then in evla-sim's own ``policies/``;
+the sweep's worker processes inherit it.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,9 +65,20 @@ class PolicyRecipe:
         return self.event_frame.replace(**overrides) if overrides else self.event_frame
 
 
+POLICY_PATH_ENV = "EVLA_POLICY_PATH"
+"""Environment variable: extra recipe folders, searched before evla-sim's ``policies/``."""
+
+
+def recipe_dirs() -> list[Path]:
+    """The folders searched for recipes by name, in order: ``EVLA_POLICY_PATH``'s, then
+    evla-sim's ``policies/``."""
+    extra = [Path(p).expanduser() for p in os.environ.get(POLICY_PATH_ENV, "").split(os.pathsep) if p]
+    return [*extra, data_dir("policies")]
+
+
 def available_recipes() -> list[str]:
-    """Names of the recipes in ``policies/``."""
-    return sorted(p.stem for p in data_dir("policies").glob("*.json"))
+    """Names of the recipes in the recipe folders (:func:`recipe_dirs`)."""
+    return sorted({p.stem for d in recipe_dirs() for p in d.glob("*.json")})
 
 
 def _recipe_path(name: str) -> Path:
@@ -71,13 +87,14 @@ def _recipe_path(name: str) -> Path:
         if not path.is_file():
             raise ValueError(f"policy recipe file {name!r} does not exist")
         return path.resolve()
+    for folder in recipe_dirs():
+        if (folder / f"{name}.json").is_file():
+            return (folder / f"{name}.json").resolve()
     known = available_recipes()
-    if name not in known:
-        raise ValueError(
-            f"unknown policy recipe {name!r}; available: {', '.join(known) or 'none'} "
-            f"(or give the path of a recipe .json file)"
-        )
-    return data_dir("policies") / f"{name}.json"
+    raise ValueError(
+        f"unknown policy recipe {name!r}; available: {', '.join(known) or 'none'} "
+        f"(or give the path of a recipe .json file)"
+    )
 
 
 def _hash_checkpoint(digest, checkpoint: Path) -> None:

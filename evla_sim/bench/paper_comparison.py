@@ -1,0 +1,189 @@
+"""The sim's tables beside the paper's: success rates of "E-VLA: Event-Augmented
+Vision-Language-Action Model for Dark and Blurred Scenes" (Pick-Place, 20 trials per cell:
+Tab. 1, Tab. 2, Tab. 4, Tab. S1 and the augmentation ablation) next to what
+``benchmarks/results/<evaluation>/results.json`` measured, with 95 % Wilson intervals of the
+sim's success rate, its partial credit, and the illuminance at which each method falls below
+50 % success (linear between the two levels that bracket it).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+from evla_sim.bench.stats import wilson_interval
+from evla_sim.records import write_atomic
+
+PAPER: dict[str, dict] = {
+    "lowlight": {
+        "title": "Tab. 1: low light (trained on 200/100/75/40 lux)",
+        "lux": (75, 40, 35, 30, 25, 20),
+        "rows": {
+            "image_only": ("Image only", (100, 80, 70, 35, 0, 0)),
+            "image_augment": ("Image augmentation (appendix)", (100, 82.5, 75, 40, 12.5, 0)),
+            "image_enhance": ("Image + RetinexNet", (100, 100, 85, 80, 25, 10)),
+            "overlay": ("Overlay", (100, 100, 85, 75, 65, 60)),
+            "adapter": ("Event adapter", (100, 100, 95, 90, 90, 90)),
+            "scripted_expert": ("(scripted expert: no paper row)", None),
+        },
+    },
+    "ood": {
+        "title": "Tab. 2: out of distribution (trained on 200 lux only)",
+        "lux": (200, 100, 75, 40, 30, 20),
+        "rows": {
+            "image_only_200lux": ("Image only", (None, 100, 65, 30, 0, 0)),
+            "overlay_200lux": ("Overlay", (None, 100, 95, 55, 10, 10)),
+            "adapter_200lux": ("Event adapter", (None, 100, 85, 75, 70, 45)),
+            "scripted_expert": ("(scripted expert: no paper row)", None),
+        },
+    },
+    "extreme": {
+        "title": "Tab. S1: below 20 lux",
+        "lux": (15, 10, 8, 6, 4, 2),
+        "rows": {
+            "overlay": ("Overlay (not in the paper's table)", None),
+            "adapter": ("Event adapter", (95, 85, 90, 85, 80, 35)),
+            "scripted_expert": ("(scripted expert: no paper row)", None),
+        },
+    },
+    "windows": {
+        "title": "Tab. 4: event windows (the paper retrained one adapter per window; the sim scores the "
+        "2000-event adapter under each)",
+        "lux": (75, 40, 35, 30, 25, 20),
+        "rows": {
+            "adapter / 2000 events": ("2000 events", (100, 100, 95, 90, 90, 90)),
+            "adapter / 500 events": ("500 events", (100, 100, 60, 50, 50, 45)),
+            "adapter / 4000 events": ("4000 events", (100, 100, 85, 85, 75, 70)),
+            "adapter / 20 ms window": ("20 ms", (100, 85, 85, 80, 75, 70)),
+        },
+    },
+}
+
+
+def measured_cells(results: dict) -> dict[str, dict[float, dict]]:
+    """{row: {lux: {"n", "successes", "success_pct", "ci95_pct", "partial_pct"}}} of a sweep's
+    results.json (one task); failed episodes count as unsuccessful with score 0."""
+    cells: dict[str, dict[float, list]] = {}
+    for rec in results["records"]:
+        job = rec["job"]
+        row = f"{job['policy']} / {job['variant']['label']}" if job["variant"]["label"] else job["policy"]
+        cells.setdefault(row, {}).setdefault(float(job["condition"]["lux"]), []).append(rec)
+    out: dict[str, dict[float, dict]] = {}
+    for row, by_lux in cells.items():
+        out[row] = {}
+        for lux, recs in by_lux.items():
+            n = len(recs)
+            wins = sum(bool(r.get("is_success")) and r["status"] == "ok" for r in recs)
+            lo, hi = wilson_interval(wins, n)
+            out[row][lux] = {
+                "n": n,
+                "successes": wins,
+                "success_pct": 100.0 * wins / n,
+                "ci95_pct": [100.0 * lo, 100.0 * hi],
+                "partial_pct": 100.0 * sum(r["score"] if r["status"] == "ok" else 0.0 for r in recs) / n,
+            }
+    return out
+
+
+def lux_below_half(levels: dict[float, float]) -> dict:
+    """Where a success curve ``{lux: success %}`` first falls below 50 % going darker:
+    ``{"lux": interpolated lux or None, "between": [brighter, darker] or None, "note": text}``."""
+    ordered = sorted(levels.items(), reverse=True)
+    if not ordered:
+        return {"lux": None, "between": None, "note": "no levels"}
+    if ordered[0][1] < 50:
+        return {"lux": None, "between": None, "note": f"below 50 % already at {ordered[0][0]:g} lux"}
+    for (bright, s_bright), (dark, s_dark) in itertools.pairwise(ordered):
+        if s_dark < 50:
+            frac = (s_bright - 50) / (s_bright - s_dark)
+            lux = bright + frac * (dark - bright)
+            return {"lux": lux, "between": [bright, dark], "note": f"~{lux:.0f} lux (between {bright:g} and {dark:g})"}
+    return {"lux": None, "between": None, "note": f"at or above 50 % down to {ordered[-1][0]:g} lux"}
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:g}"
+
+
+def compare(results_dir: Path) -> dict:
+    """The comparison of every evaluation in PAPER whose results.json exists."""
+    out = {}
+    for name, paper in PAPER.items():
+        path = Path(results_dir) / name / "results.json"
+        if not path.is_file():
+            continue
+        results = json.loads(path.read_text())
+        cells = measured_cells(results)
+        rows = []
+        for row, (paper_label, paper_values) in paper["rows"].items():
+            sim = cells.get(row, {})
+            paper_curve = dict(zip(paper["lux"], paper_values)) if paper_values else {}
+            rows.append(
+                {
+                    "row": row,
+                    "paper_label": paper_label,
+                    "paper_success_pct": {str(k): v for k, v in paper_curve.items()},
+                    "sim": {f"{lux:g}": c for lux, c in sorted(sim.items(), reverse=True)},
+                    "sim_below_half": lux_below_half({lux: c["success_pct"] for lux, c in sim.items()}),
+                    "paper_below_half": lux_below_half({k: v for k, v in paper_curve.items() if v is not None}),
+                }
+            )
+        out[name] = {
+            "title": paper["title"],
+            "lux": list(paper["lux"]),
+            "rows": rows,
+            "commit": results["context"].get("commit"),
+        }
+    return out
+
+
+def to_markdown(comparison: dict) -> str:
+    blocks = [
+        "# The sim's tables beside the paper's (Pick-Place success %)",
+        "",
+        (
+            "Each sim cell: success % of its episodes (10 fixed configurations x 2 seeds), its 95 % Wilson "
+            "interval, and the mean partial credit (pick 50 % + place 50 %). Paper cells: success % of 20 "
+            "real trials. `< 50 %` gives where each curve first falls below 50 % success, linear in lux "
+            "between the two bracketing levels."
+        ),
+    ]
+    for name, table in comparison.items():
+        lux = table["lux"]
+        blocks += [
+            "",
+            f"## {table['title']}",
+            "",
+            f"results: `benchmarks/results/{name}/` (commit {table['commit']})",
+            "",
+        ]
+        blocks.append("| method | | " + " | ".join(f"{lx:g} lux" for lx in lux) + " | < 50 % |")
+        blocks.append("|---|---|" + "---|" * (len(lux) + 1))
+        for row in table["rows"]:
+            paper = row["paper_success_pct"]
+            if paper:
+                cells = " | ".join(_fmt(paper.get(str(lx))) for lx in lux)
+                blocks.append(f"| {row['paper_label']} | paper | {cells} | {row['paper_below_half']['note']} |")
+            sim_cells = []
+            for lx in lux:
+                c = row["sim"].get(f"{lx:g}")
+                sim_cells.append(
+                    "-"
+                    if c is None
+                    else f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}-{c['ci95_pct'][1]:.0f}] ({c['partial_pct']:.0f})"
+                )
+            blocks.append(f"| {row['row']} | sim | {' | '.join(sim_cells)} | {row['sim_below_half']['note']} |")
+    return "\n".join(blocks) + "\n"
+
+
+def write(results_dir: Path) -> list[Path]:
+    """Write ``paper_comparison.md`` and ``.json`` into ``results_dir``; returns their paths
+    (none when no evaluation has results yet)."""
+    comparison = compare(results_dir)
+    if not comparison:
+        return []
+    md, js = Path(results_dir) / "paper_comparison.md", Path(results_dir) / "paper_comparison.json"
+    write_atomic(md, to_markdown(comparison).encode())
+    write_atomic(js, (json.dumps(comparison, indent=1) + "\n").encode())
+    return [md, js]

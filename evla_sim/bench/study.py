@@ -1,0 +1,161 @@
+"""The paper study as data: the datasets to record, the policies to train on them and the
+sweeps that score them (the sim's versions of Tab. 1, Tab. 2, Tab. 4 and Tab. S1 of "E-VLA:
+Event-Augmented Vision-Language-Action Model for Dark and Blurred Scenes").
+
+:mod:`evla_sim.bench.pipeline` runs it (``evla-bench pipeline``). Every stage's output is keyed
+by a hash of the fields below, so a changed field reruns that stage and the stages after it.
+
+Units: illuminance in lux, times in control steps (30 Hz) unless a name says otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+PICK_PLACE = "EVLA/PickPlace-v0"
+
+
+@dataclass(frozen=True)
+class DatasetPlan:
+    """``evla-record`` demonstrations into ``data/<name>`` (regenerated, never committed).
+
+    ``episodes_per_lux`` demonstrations per lux level (half from home, half from random arm
+    poses) plus ``recovery`` recovery episodes from random poses, at ``recovery_lux``.
+    """
+
+    name: str
+    lux: tuple[float, ...]
+    episodes_per_lux: int
+    recovery: int = 0
+    recovery_lux: float = 200.0
+    task: str = PICK_PLACE
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class PolicyPlan:
+    """An ``evla-train`` run on ``datasets`` (names of :class:`DatasetPlan`), exported to
+    ``policies/checkpoints/<name>`` with the recipe ``policies/<name>.json``.
+
+    ``config`` holds :class:`~evla_sim.policies.evla.EvlaConfig` fields beyond ``fusion``."""
+
+    name: str
+    datasets: tuple[str, ...]
+    fusion: str
+    summary: str
+    config: dict = field(default_factory=dict)
+    steps: int = 4000
+    batch_size: int = 32
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class EvaluationPlan:
+    """An ``evla-bench run`` of ``preset`` for ``policies`` (recipe names) into
+    ``benchmarks/results/<name>``: the fixed configurations ``configs`` (None: all 10) x
+    ``seeds``, each episode cut at ``max_episode_steps`` (600 = 20 s, about twice the scripted
+    expert's episode); ``variants`` keeps only the preset's rows of those labels and ``lux`` its
+    columns at those levels (all if empty)."""
+
+    name: str
+    preset: str
+    policies: tuple[str, ...]
+    seeds: tuple[int, ...] = (0, 1)
+    variants: tuple[str, ...] = ()
+    max_episode_steps: int = 600
+    lux: tuple[float, ...] = ()
+    configs: tuple[int, ...] | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+MIX, BRIGHT = "pickplace-100-40lux", "pickplace-200lux"
+
+DATASETS: tuple[DatasetPlan, ...] = (
+    # The paper's Pick-Place mix (72 demonstrations at each of 200, 100, 75 and 40 lux and 20
+    # recovery episodes) in two datasets that record side by side on two cores; the 200-lux one
+    # alone is the training set of the out-of-distribution models (Tab. 2).
+    DatasetPlan(BRIGHT, (200.0,), 72, recovery=20),
+    DatasetPlan(MIX, (100.0, 75.0, 40.0), 72),
+)
+
+_MIXED = (BRIGHT, MIX)
+_MIX_TEXT = "308 scripted-expert Pick-Place demonstrations at 200, 100, 75 and 40 lux (the paper's mix)"
+_BRIGHT_TEXT = "92 scripted-expert Pick-Place demonstrations at 200 lux only (the paper's Tab. 2 models)"
+
+POLICIES: tuple[PolicyPlan, ...] = (
+    PolicyPlan("image_only", _MIXED, "image", f"E-VLA image-only baseline, trained on {_MIX_TEXT}"),
+    PolicyPlan(
+        "image_augment",
+        _MIXED,
+        "image",
+        f"image only with training-time darkening and motion-blur augmentation, trained on {_MIX_TEXT}",
+        {"augment": True},
+    ),
+    PolicyPlan(
+        "image_enhance",
+        _MIXED,
+        "image",
+        "image only on multi-scale-Retinex-enhanced frames (a classical stand-in for the paper's "
+        f"RetinexNet row), trained on {_MIX_TEXT}",
+        {"enhance": "retinex"},
+    ),
+    PolicyPlan("overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}"),
+    PolicyPlan("adapter", _MIXED, "adapter", f"E-VLA hierarchical event adapter, trained on {_MIX_TEXT}"),
+    PolicyPlan("image_only_200lux", (BRIGHT,), "image", f"E-VLA image-only baseline, trained on {_BRIGHT_TEXT}"),
+    PolicyPlan("overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}"),
+    PolicyPlan("adapter_200lux", (BRIGHT,), "adapter", f"E-VLA event adapter, trained on {_BRIGHT_TEXT}"),
+)
+
+EVALUATIONS: tuple[EvaluationPlan, ...] = (
+    EvaluationPlan(
+        "lowlight",
+        "lowlight",
+        ("image_only", "image_augment", "image_enhance", "overlay", "adapter", "scripted_expert"),
+    ),
+    EvaluationPlan("ood", "ood", ("image_only_200lux", "overlay_200lux", "adapter_200lux", "scripted_expert")),
+    EvaluationPlan("extreme", "extreme", ("overlay", "adapter", "scripted_expert")),
+    # Tab. 4 retrained one adapter per window; here the 2000-event adapter reads each window.
+    EvaluationPlan(
+        "windows", "windows", ("adapter",), variants=("2000 events", "500 events", "4000 events", "20 ms window")
+    ),
+)
+
+
+@dataclass(frozen=True)
+class Study:
+    """The datasets, policies and evaluations of one study, each looked up by name."""
+
+    datasets: tuple[DatasetPlan, ...]
+    policies: tuple[PolicyPlan, ...]
+    evaluations: tuple[EvaluationPlan, ...]
+
+    def dataset(self, name: str) -> DatasetPlan:
+        return _by_name(self.datasets, name, "dataset")
+
+    def policy(self, name: str) -> PolicyPlan:
+        return _by_name(self.policies, name, "policy")
+
+    def evaluation(self, name: str) -> EvaluationPlan:
+        return _by_name(self.evaluations, name, "evaluation")
+
+    @property
+    def names(self) -> set[str]:
+        return {p.name for p in (*self.datasets, *self.policies, *self.evaluations)}
+
+
+PAPER_STUDY = Study(DATASETS, POLICIES, EVALUATIONS)
+
+
+def _by_name(items, name: str, what: str):
+    for item in items:
+        if item.name == name:
+            return item
+    raise ValueError(f"unknown {what} {name!r}; the study's: {', '.join(i.name for i in items)}")

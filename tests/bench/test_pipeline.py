@@ -1,0 +1,138 @@
+"""evla-bench pipeline on a tiny study (tests/bench/pipeline_study.py), with real recording,
+training and sweeps: a SIGKILLed pipeline keeps its lock while its child runs and resumes
+afterwards; a finished pipeline skips every stage; a changed input reruns that stage and the
+ones after it, moving the old output aside; the sim-vs-paper tables and their arithmetic."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+
+from evla_sim.bench import paper_comparison
+from evla_sim.bench.pipeline import STAMP, Layout, Pipeline, PipelineError, locked, read_stamp, write_stamp
+from tests.bench.pipeline_study import TINY_STUDY, with_steps
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _kill_children_of(root: Path) -> int:
+    """SIGKILL the processes whose command line names ``root`` (the orphaned recorder)."""
+    killed = 0
+    for proc in psutil.process_iter(["cmdline"]):
+        if proc.pid != os.getpid() and str(root) in " ".join(proc.info["cmdline"] or []):
+            proc.kill()
+            killed += 1
+    return killed
+
+
+@pytest.mark.slow
+def test_the_pipeline_resumes_after_a_kill_skips_what_is_done_and_reruns_what_changed(tmp_path):
+    root = tmp_path / "study"
+    layout = Layout(root)
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "tests.bench.pipeline_study", str(root), "record"],
+        cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
+    episodes = layout.dataset("tiny_demos") / "meta" / "evla_sim" / "episodes.jsonl"
+    deadline = time.monotonic() + 300
+    while not (episodes.is_file() and episodes.read_text().strip()) and time.monotonic() < deadline:
+        time.sleep(0.5)  # until the recorder has saved its first episode
+    assert episodes.is_file(), "the recorder never saved an episode"
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    with pytest.raises(PipelineError, match="another evla-bench pipeline"), locked(layout):
+        pass  # the orphaned recorder still holds the lock
+    assert _kill_children_of(root) >= 1
+    time.sleep(1.0)
+    pipeline = Pipeline(root, TINY_STUDY, progress=False)
+    assert pipeline.dataset_status(TINY_STUDY.datasets[0]) == "partial"
+
+    pipeline.run(jobs=1, workers=1)  # resumes the recording, trains, evaluates
+    assert [r["status"] for r in pipeline.status()] == ["done", "done", "done"]
+    journal = [json.loads(line) for line in episodes.read_text().splitlines()]
+    assert sum(r["status"] == "ok" for r in journal) == 2
+    recipe = json.loads(layout.recipe("tiny_image").read_text())
+    assert recipe["checkpoint"] == "checkpoints/tiny_image" and recipe["event_frame"] is None
+    exported = read_stamp(layout.checkpoint("tiny_image") / STAMP)
+    assert exported["complete"] and exported["seconds"] > 0
+    results = json.loads((layout.results("tiny_eval") / "results.json").read_text())
+    assert results["episodes"] == 2 and results["failed"] == 0
+    assert {r["job"]["policy"] for r in results["records"]} == {"tiny_image", "scripted_expert"}
+    assert all(r["steps"] <= 30 for r in results["records"])  # the plan's time limit
+
+    stamps = {p: p.stat().st_mtime_ns for p in root.rglob(STAMP)}
+    assert pipeline.record() == [] and pipeline.train() == [] and pipeline.evaluate(workers=1) == []
+    assert {p: p.stat().st_mtime_ns for p in root.rglob(STAMP)} == stamps  # nothing ran
+
+    # a killed training leaves an incomplete run stamp: the next run resumes from its checkpoint
+    run_stamp = read_stamp(layout.run("tiny_image") / STAMP)
+    write_stamp(layout.run("tiny_image") / STAMP, "train", "tiny_image", run_stamp["inputs"], False, 1.0)
+    (layout.checkpoint("tiny_image") / STAMP).unlink()
+    assert pipeline.policy_status(TINY_STUDY.policies[0]) == "partial"
+    assert pipeline.train(jobs=1) == ["train tiny_image"]
+    commands = [
+        line for line in (layout.logs / "train-tiny_image.log").read_text().splitlines() if line.startswith("# ")
+    ]
+    assert len(commands) == 2 and "--resume" in commands[1] and "--resume" not in commands[0]
+    assert pipeline.policy_status(TINY_STUDY.policies[0]) == "done"
+
+    changed = Pipeline(root, with_steps(6), progress=False)  # a changed plan: train and evaluate again
+    assert [r["status"] for r in changed.status()] == ["done", "stale", "stale"]
+    changed.run(stages=("train", "evaluate"), jobs=1, workers=1)
+    assert [r["status"] for r in changed.status()] == ["done", "done", "done"]
+    assert json.loads((layout.checkpoint("tiny_image") / "training.json").read_text())["steps"] == 6
+    moved = sorted(p.name for p in layout.stale.iterdir())
+    assert any(m.startswith("train-tiny_image-") for m in moved) and any(
+        m.startswith("results-tiny_eval-") for m in moved
+    )
+
+
+def test_the_pipeline_names_unknown_stages_and_names(tmp_path):
+    pipeline = Pipeline(tmp_path, TINY_STUDY, progress=False)
+    with pytest.raises(ValueError, match="nonsense"):
+        pipeline.run(only=["nonsense"])
+    with pytest.raises(ValueError, match="unknown stage"):
+        pipeline.run(stages=("cook",))
+    with pytest.raises(PipelineError, match="not recorded yet"):
+        pipeline.train()
+
+
+def test_the_paper_study_names_known_presets_variants_and_policies(tmp_path):
+    from evla_sim.bench import study
+
+    pipeline = Pipeline(tmp_path, progress=False)
+    trained = {p.name for p in study.POLICIES}
+    for plan in study.EVALUATIONS:
+        preset = pipeline.preset(plan)  # raises on a variant or level the preset lacks
+        assert preset.conditions and all(p in trained or p == "scripted_expert" for p in plan.policies)
+        assert set(paper_comparison.PAPER[plan.name]["rows"]) >= {
+            p if len(preset.variants) == 1 else f"{p} / {v.label}" for p in plan.policies for v in preset.variants
+        }
+    for plan in study.POLICIES:
+        assert all(study.PAPER_STUDY.dataset(d) for d in plan.datasets)
+
+
+def test_lux_below_half_interpolates_between_the_bracketing_levels():
+    assert paper_comparison.lux_below_half({75: 100, 40: 80, 35: 70, 30: 35, 25: 0})["between"] == [35, 30]
+    assert np.isclose(paper_comparison.lux_below_half({75: 100, 40: 80, 35: 70, 30: 30})["lux"], 32.5)
+    assert paper_comparison.lux_below_half({75: 40})["note"] == "below 50 % already at 75 lux"
+    assert paper_comparison.lux_below_half({75: 100, 20: 90})["lux"] is None
+
+
+def test_measured_cells_count_failed_episodes_as_unsuccessful():
+    def rec(lux, success, status="ok", score=1.0):
+        job = {"policy": "adapter", "variant": {"label": ""}, "condition": {"lux": lux}}
+        return {"job": job, "is_success": success, "status": status, "score": score}
+
+    records = [rec(20, True), rec(20, False, score=0.5), rec(20, False, status="failed", score=None), rec(75, True)]
+    cells = paper_comparison.measured_cells({"records": records})["adapter"]
+    assert cells[20.0]["n"] == 3 and cells[20.0]["successes"] == 1 and cells[20.0]["partial_pct"] == 50.0
+    assert cells[20.0]["ci95_pct"][0] < 33.4 < cells[20.0]["ci95_pct"][1] and cells[75.0]["success_pct"] == 100
