@@ -127,7 +127,11 @@ def _run(args: argparse.Namespace) -> int:
         if args.lux is not None:
             preset = preset.with_lux(args.lux)
         configs = None if args.configs == "all" else _parse_configs(args.configs)
-        env_kwargs = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
+        env_kwargs = {
+            k: v
+            for k, v in (("width", args.width), ("height", args.height), ("max_episode_steps", args.max_episode_steps))
+            if v is not None
+        }
         out = Path(args.out or f"evla-runs/{args.preset}")
         result = run_sweep(
             preset,
@@ -291,6 +295,16 @@ def _non_negative(name: str, unit: str = ""):
     return parse
 
 
+def _positive_steps(value: str) -> int:
+    try:
+        steps = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--max-episode-steps must be an integer; got {value!r}") from None
+    if steps < 1:
+        raise argparse.ArgumentTypeError(f"--max-episode-steps must be >= 1; got {value!r}")
+    return steps
+
+
 _lux = _non_negative("lux")
 _threshold = _non_negative("threshold", " (points)")
 
@@ -358,6 +372,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--resume", action="store_true", help="finish the run recorded in --out")
     run.add_argument("--width", type=int, default=None, help="render/sensor width (default 346)")
     run.add_argument("--height", type=int, default=None, help="render/sensor height (default 260)")
+    run.add_argument(
+        "--max-episode-steps",
+        type=_positive_steps,
+        default=None,
+        metavar="N",
+        help="cut each episode at N control steps (30 Hz; default: the task's limit, 1800 for Pick-Place)",
+    )
     run.add_argument("--no-progress", action="store_true")
     _add_rerun_arguments(run)
     run.set_defaults(func=_run)

@@ -441,8 +441,15 @@ def test_a_checkpoint_drives_the_env(tmp_path):
     try:
         runner = make_evla_policy(env, config.event_frame_spec, checkpoint=str(tmp_path))
         outcome = run_episode(env, runner, seed=0, options={"config": 0}, max_steps=2)
-        with pytest.raises(ValueError, match="only 'device'"):
+        assert runner.queued_actions == 4 - 2  # the checkpoint's n_action_steps: the whole chunk
+        shorter = make_evla_policy(env, config.event_frame_spec, checkpoint=str(tmp_path), n_action_steps=1)
+        run_episode(env, shorter, seed=0, options={"config": 0}, max_steps=2)
+        assert shorter.queued_actions == 0  # a new chunk at every step
+        with pytest.raises(ValueError, match="only 'device' and 'n_action_steps'"):
             make_evla_policy(env, config.event_frame_spec, checkpoint=str(tmp_path), vit_dim=8)
+        for bad in (0, 5, 2.0, True):
+            with pytest.raises(ValueError, match=rf"n_action_steps must be an integer in 1 \.\.\. 4.*{bad!r}"):
+                make_evla_policy(env, config.event_frame_spec, checkpoint=str(tmp_path), n_action_steps=bad)
         with pytest.raises(ValueError, match="fusion='events' reads an event frame"):
             make_evla_policy(env, None, checkpoint=str(tmp_path))
     finally:

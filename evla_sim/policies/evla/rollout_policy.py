@@ -124,16 +124,28 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
         checkpoint: a folder of :func:`~evla_sim.policies.evla.processor_evla.save_evla_checkpoint`;
             None builds an untrained policy (random weights, seeded by ``seed``, identity
             normalisation), for smoke tests.
-        options: with a checkpoint only ``device``; without, :class:`EvlaConfig` fields (e.g. a
-            tiny size). ``fusion`` defaults to ``"image"`` when ``event_frame`` is None and to
+        options: with a checkpoint only ``device`` and ``n_action_steps`` (actions executed from
+            each predicted chunk before the next is predicted, 1 ... ``chunk_size``; default: the
+            checkpoint's); without, :class:`EvlaConfig` fields (e.g. a tiny size). ``fusion`` defaults to ``"image"`` when ``event_frame`` is None and to
             ``"adapter"`` otherwise; ``event_frame`` of the config follows ``event_frame``.
     """
     cfg = env.unwrapped.sensor_config
     if checkpoint is not None:
-        extra = sorted(set(options) - {"device"})
+        extra = sorted(set(options) - {"device", "n_action_steps"})
         if extra:
-            raise ValueError(f"make_evla_policy with a checkpoint takes only 'device' as an option; got {extra}")
+            raise ValueError(
+                f"make_evla_policy with a checkpoint takes only 'device' and 'n_action_steps' as options; got {extra}"
+            )
         policy, pre, post = load_evla_checkpoint(checkpoint, device=options.get("device"))
+        if "n_action_steps" in options:
+            n = options["n_action_steps"]
+            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= policy.config.chunk_size:
+                raise ValueError(
+                    f"n_action_steps must be an integer in 1 ... {policy.config.chunk_size} (the checkpoint's "
+                    f"chunk_size); got {n!r}"
+                )
+            policy.config.n_action_steps = n
+            policy.reset()
     else:
         options = dict(options)
         options.setdefault("fusion", "image" if event_frame is None else "adapter")
