@@ -87,17 +87,20 @@ DATASETS: tuple[DatasetPlan, ...] = (
 )
 
 _MIXED = (BRIGHT, MIX)
+REPLAN = {"n_action_steps": 20}
+"""Every study policy predicts 40-step chunks and executes the first 20 (0.67 s at 30 Hz)
+before predicting the next: more closed-loop than the paper's synchronous whole chunks."""
 _MIX_TEXT = "308 scripted-expert Pick-Place demonstrations at 200, 100, 75 and 40 lux (the paper's mix)"
 _BRIGHT_TEXT = "92 scripted-expert Pick-Place demonstrations at 200 lux only (the paper's Tab. 2 models)"
 
 POLICIES: tuple[PolicyPlan, ...] = (
-    PolicyPlan("image_only", _MIXED, "image", f"E-VLA image-only baseline, trained on {_MIX_TEXT}"),
+    PolicyPlan("image_only", _MIXED, "image", f"E-VLA image-only baseline, trained on {_MIX_TEXT}", REPLAN),
     PolicyPlan(
         "image_augment",
         _MIXED,
         "image",
         f"image only with training-time darkening and motion-blur augmentation, trained on {_MIX_TEXT}",
-        {"augment": True},
+        {**REPLAN, "augment": True},
     ),
     PolicyPlan(
         "image_enhance",
@@ -105,13 +108,15 @@ POLICIES: tuple[PolicyPlan, ...] = (
         "image",
         "image only on multi-scale-Retinex-enhanced frames (a classical stand-in for the paper's "
         f"RetinexNet row), trained on {_MIX_TEXT}",
-        {"enhance": "retinex"},
+        {**REPLAN, "enhance": "retinex"},
     ),
-    PolicyPlan("overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}"),
-    PolicyPlan("adapter", _MIXED, "adapter", f"E-VLA hierarchical event adapter, trained on {_MIX_TEXT}"),
-    PolicyPlan("image_only_200lux", (BRIGHT,), "image", f"E-VLA image-only baseline, trained on {_BRIGHT_TEXT}"),
-    PolicyPlan("overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}"),
-    PolicyPlan("adapter_200lux", (BRIGHT,), "adapter", f"E-VLA event adapter, trained on {_BRIGHT_TEXT}"),
+    PolicyPlan("overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", REPLAN),
+    PolicyPlan("adapter", _MIXED, "adapter", f"E-VLA hierarchical event adapter, trained on {_MIX_TEXT}", REPLAN),
+    PolicyPlan(
+        "image_only_200lux", (BRIGHT,), "image", f"E-VLA image-only baseline, trained on {_BRIGHT_TEXT}", REPLAN
+    ),
+    PolicyPlan("overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", REPLAN),
+    PolicyPlan("adapter_200lux", (BRIGHT,), "adapter", f"E-VLA event adapter, trained on {_BRIGHT_TEXT}", REPLAN),
 )
 
 EVALUATIONS: tuple[EvaluationPlan, ...] = (

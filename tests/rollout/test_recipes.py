@@ -77,3 +77,22 @@ def test_a_checkpoint_is_part_of_the_recipe_identity(tmp_path):
     first = load_recipe(write(tmp_path, checkpoint="weights.bin")).sha256
     (tmp_path / "weights.bin").write_bytes(b"b")
     assert load_recipe(write(tmp_path, checkpoint="weights.bin")).sha256 != first
+
+
+def test_recipes_are_found_by_name_in_the_policy_path_first(tmp_path, monkeypatch):
+    from evla_sim.policies.recipes import POLICY_PATH_ENV, available_recipes
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    for folder in (first, second):
+        folder.mkdir()
+        write(folder)
+    write(first, name="scripted_expert", kind="scripted", event_frame=None, options={})  # shadows the built-in
+    monkeypatch.setenv(POLICY_PATH_ENV, f"{first}:{second}")
+    assert {"mine", "scripted_expert"} <= set(available_recipes())
+    assert load_recipe("mine").path == str(first / "mine.json")
+    assert load_recipe("scripted_expert").path == str(first / "scripted_expert.json")
+    monkeypatch.setenv(POLICY_PATH_ENV, str(second))
+    assert load_recipe("mine").path == str(second / "mine.json") and "first" not in load_recipe("scripted_expert").path
+    monkeypatch.delenv(POLICY_PATH_ENV)
+    with pytest.raises(ValueError, match="unknown policy recipe 'mine'"):
+        load_recipe("mine")
