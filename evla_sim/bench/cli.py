@@ -176,10 +176,10 @@ def _pipeline(args: argparse.Namespace) -> int:
     try:
         if args.status:
             rows = pipeline.status()
-            print(f"{'stage':<10}{'name':<22}{'status':<10}{'seconds':>9}")
+            print(f"{'stage':<10}{'name':<22}{'status':<10}{'progress':<22}{'seconds':>9}")
             for r in rows:
                 secs = "" if r["seconds"] is None else f"{r['seconds']:.0f}"
-                print(f"{r['stage']:<10}{r['name']:<22}{r['status']:<10}{secs:>9}")
+                print(f"{r['stage']:<10}{r['name']:<22}{r['status']:<10}{r['progress']:<22}{secs:>9}")
             return 0
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the children on a kill too
         pipeline.run(tuple(args.stage), args.only, jobs=args.jobs, workers=args.workers)

@@ -26,7 +26,8 @@ default settings, :data:`TRAIN_VERSION`, :data:`EVAL_VERSION`). A stage is
 
 Datasets are recorded only when a policy that is not done needs them, so a fresh clone with
 the committed checkpoints goes straight to evaluation. Recording and training run as child
-processes, ``jobs`` at a time (each with 1 torch thread when ``jobs`` > 1), logging to
+processes, ``jobs`` at a time (each with 1 torch thread when ``jobs`` > 1; a training starts
+as soon as its datasets are recorded, beside the recordings still running), logging to
 ``runs/logs/``; children die with the pipeline (Linux ``PR_SET_PDEATHSIG``), and a lock file
 (``runs/pipeline.lock``) refuses a second pipeline in the same checkout.
 """
@@ -41,6 +42,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -186,21 +188,31 @@ class Child:
     argv: list[str]
     log: Path
     env: dict
-    on_success: object  # callable(seconds) -> None
+    on_success: Callable[[float], None]
+    after: tuple[str, ...] = ()
+    """Names of children that must finish successfully before this one starts."""
     process: subprocess.Popen | None = None
     started: float = 0.0
 
 
 def run_children(children: list[Child], jobs: int, progress: bool = True, keep_fds: tuple[int, ...] = ()) -> None:
-    """Run ``children`` ``jobs`` at a time; each one's ``on_success(seconds)`` after it exits 0.
-    The children inherit ``keep_fds`` (the pipeline's lock, so it stays held while any child
-    runs) and are terminated if this function is left by an exception (Ctrl-C, SIGTERM).
-    Raises PipelineError naming the failed ones and the tail of their logs (the others finish)."""
-    pending, running, failed = list(children), [], []
+    """Run ``children`` ``jobs`` at a time, in order, each once the children it comes ``after``
+    have succeeded; each one's ``on_success(seconds)`` after it exits 0. The children inherit
+    ``keep_fds`` (the pipeline's lock, so it stays held while any child runs) and are terminated
+    if this function is left by an exception (Ctrl-C, SIGTERM). Raises PipelineError naming the
+    failed ones (and the tail of their logs) and those skipped because of them; the others finish."""
+    pending, running, failed, succeeded = list(children), [], [], set()
+    failed_names: set[str] = set()
     try:
         while pending or running:
-            while pending and len(running) < jobs:
-                child = pending.pop(0)
+            for child in [c for c in pending if failed_names & set(c.after)]:
+                pending.remove(child)
+                failed_names.add(child.name)
+                failed.append(f"{child.name} skipped: {', '.join(sorted(failed_names & set(child.after)))} failed")
+            ready = [c for c in pending if set(c.after) <= succeeded]
+            while ready and len(running) < jobs:
+                child = ready.pop(0)
+                pending.remove(child)
                 child.log.parent.mkdir(parents=True, exist_ok=True)
                 with open(child.log, "ab") as log:
                     log.write(f"\n# {time.strftime('%F %T')} {' '.join(child.argv)}\n".encode())
@@ -211,6 +223,11 @@ def run_children(children: list[Child], jobs: int, progress: bool = True, keep_f
                 running.append(child)
                 if progress:
                     print(f"evla-bench pipeline: started {child.name} (log {child.log})", flush=True)
+            if not running:
+                if pending and not any(failed_names & set(c.after) for c in pending):
+                    names = [c.name for c in pending]
+                    raise PipelineError(f"{names} wait on children that are not in this schedule")
+                continue  # what is left waits on a failed child: reported on the next pass
             time.sleep(1.0)
             for child in list(running):
                 code = child.process.poll()
@@ -220,9 +237,11 @@ def run_children(children: list[Child], jobs: int, progress: bool = True, keep_f
                 seconds = time.perf_counter() - child.started
                 if code == 0:
                     child.on_success(seconds)
+                    succeeded.add(child.name)
                     if progress:
                         print(f"evla-bench pipeline: {child.name} finished in {seconds / 60:.1f} min", flush=True)
                 else:
+                    failed_names.add(child.name)
                     tail = child.log.read_text(errors="replace").splitlines()[-15:]
                     failed.append(f"{child.name} exited with {code}; the end of {child.log}:\n" + "\n".join(tail))
     finally:
@@ -242,6 +261,23 @@ def _child_env(threads: int | None) -> dict:
         env["OMP_NUM_THREADS"] = str(threads)
         env.setdefault("LP_NUM_THREADS", str(threads))
     return env
+
+
+def _count_lines(path: Path, containing: str = "") -> int:
+    """Lines of a text file that contain ``containing`` (0 when the file is missing)."""
+    try:
+        return sum(containing in line for line in path.read_text().splitlines() if line.strip())
+    except FileNotFoundError:
+        return 0
+
+
+def _last_step(loss_csv: Path) -> int:
+    """The last step logged in a run's loss.csv (0 when there is none)."""
+    try:
+        last = loss_csv.read_text().strip().splitlines()[-1]
+        return int(last.split(",")[0])
+    except (FileNotFoundError, IndexError, ValueError):
+        return 0
 
 
 # -- the pipeline -----------------------------------------------------------------------------
@@ -328,45 +364,61 @@ class Pipeline:
         return status_of(stamp, self.evaluation_inputs(plan), (folder / "results.jsonl").exists())
 
     def status(self) -> list[dict]:
-        """One row per stage: ``stage``, ``name``, ``status`` and the seconds its stamp records."""
+        """One row per stage: ``stage``, ``name``, ``status``, ``progress`` (episodes saved,
+        steps trained or episodes scored, of the planned) and the seconds its stamp records."""
         L, rows = self.layout, []
         for plan in self.study.datasets:
             stamp = read_stamp(L.dataset_stamp(plan.name)) or {}
-            rows.append(
-                {
-                    "stage": "record",
-                    "name": plan.name,
-                    "status": self.dataset_status(plan),
-                    "seconds": stamp.get("seconds"),
-                }
-            )
+            saved = _count_lines(L.dataset(plan.name) / "meta" / "evla_sim" / "episodes.jsonl", '"status": "ok"')
+            planned = plan.episodes_per_lux * len(plan.lux) + plan.recovery
+            rows.append(self._row("record", plan.name, self.dataset_status(plan), f"{saved}/{planned} episodes", stamp))
         for plan in self.study.policies:
             stamp = read_stamp(L.checkpoint(plan.name) / STAMP) or read_stamp(L.run(plan.name) / STAMP) or {}
-            rows.append(
-                {
-                    "stage": "train",
-                    "name": plan.name,
-                    "status": self.policy_status(plan),
-                    "seconds": stamp.get("seconds"),
-                }
-            )
+            status = self.policy_status(plan)
+            step = plan.steps if status == "done" else _last_step(L.run(plan.name) / "loss.csv")
+            rows.append(self._row("train", plan.name, status, f"{step}/{plan.steps} steps", stamp))
         for plan in self.study.evaluations:
             stamp = read_stamp(L.results(plan.name) / STAMP) or {}
+            preset = self.preset(plan)
+            planned = len(plan.policies) * len(preset.variants) * len(preset.conditions) * len(plan.seeds)
+            planned *= 10 if plan.configs is None else len(plan.configs)
+            scored = _count_lines(L.results(plan.name) / "results.jsonl")
             rows.append(
-                {
-                    "stage": "evaluate",
-                    "name": plan.name,
-                    "status": self.evaluation_status(plan),
-                    "seconds": stamp.get("seconds"),
-                }
+                self._row("evaluate", plan.name, self.evaluation_status(plan), f"{scored}/{planned} episodes", stamp)
             )
         return rows
+
+    @staticmethod
+    def _row(stage: str, name: str, status: str, progress: str, stamp: dict) -> dict:
+        return {"stage": stage, "name": name, "status": status, "progress": progress, "seconds": stamp.get("seconds")}
 
     # stages
 
     def record(self, names: list[str] | None = None, jobs: int = 2, needed_only: bool = False) -> list[str]:
         """Record the datasets ``names`` (default: all; with ``needed_only``, only those that a
-        policy not yet done trains on) that are not done, ``jobs`` at a time; returns their names."""
+        policy not yet done trains on) that are not done, ``jobs`` at a time; returns the
+        children run."""
+        children = self._record_children(names, jobs, needed_only)
+        run_children(children, jobs, self.progress, self._keep_fds)
+        return [c.name for c in children]
+
+    def train(self, names: list[str] | None = None, jobs: int = 2) -> list[str]:
+        """Train and export the policies ``names`` (default: all) that are not done, ``jobs``
+        at a time (1 torch thread each when ``jobs`` > 1); their datasets must be done."""
+        children = self._train_children(names, jobs, recording={})
+        run_children(children, jobs, self.progress, self._keep_fds)
+        return [c.name for c in children]
+
+    def record_and_train(self, datasets: list[str] | None, policies: list[str] | None, jobs: int = 2) -> list[str]:
+        """Both stages in one schedule: each training starts as soon as its datasets are
+        recorded, beside the recordings still running."""
+        recordings = self._record_children(datasets, jobs, needed_only=datasets is None)
+        recording = {c.name.removeprefix("record "): c.name for c in recordings}
+        children = recordings + self._train_children(policies, jobs, recording)
+        run_children(children, jobs, self.progress, self._keep_fds)
+        return [c.name for c in children]
+
+    def _record_children(self, names: list[str] | None, jobs: int, needed_only: bool) -> list[Child]:
         plans = [self.study.dataset(n) for n in names] if names else list(self.study.datasets)
         if needed_only:
             need = {d for p in self.study.policies if self.policy_status(p) != "done" for d in p.datasets}
@@ -382,19 +434,20 @@ class Pipeline:
                 self.say(f"dataset {plan.name} was made from other inputs; moved it to {moved[0].parent}")
                 status = "todo"
             children.append(self._record_child(plan, status, 1 if jobs > 1 else None))
-        run_children(children, jobs, self.progress, self._keep_fds)
-        return [c.name for c in children]
+        return children
 
-    def train(self, names: list[str] | None = None, jobs: int = 2) -> list[str]:
-        """Train and export the policies ``names`` (default: all) that are not done, ``jobs``
-        at a time (1 torch thread each when ``jobs`` > 1); their datasets must be done."""
+    def _train_children(self, names: list[str] | None, jobs: int, recording: dict[str, str]) -> list[Child]:
+        """The training children; ``recording`` maps the datasets recorded in the same schedule
+        to their children's names (a training waits for those)."""
         plans = [self.study.policy(n) for n in names] if names else list(self.study.policies)
         children = []
         for plan in plans:
             status = self.policy_status(plan)
             if status == "done":
                 continue
-            missing = [d for d in plan.datasets if self.dataset_status(self.study.dataset(d)) != "done"]
+            missing = [
+                d for d in plan.datasets if d not in recording and self.dataset_status(self.study.dataset(d)) != "done"
+            ]
             if missing:
                 raise PipelineError(
                     f"policy {plan.name} trains on {missing}, not recorded yet: run the record stage first"
@@ -404,9 +457,10 @@ class Pipeline:
                 if moved:
                     self.say(f"run {plan.name} was made from other inputs; moved it to {moved[0].parent}")
                 status = "todo"
-            children.append(self._train_child(plan, status, 1 if jobs > 1 else None))
-        run_children(children, jobs, self.progress, self._keep_fds)
-        return [c.name for c in children]
+            child = self._train_child(plan, status, 1 if jobs > 1 else None)
+            child.after = tuple(recording[d] for d in plan.datasets if d in recording)
+            children.append(child)
+        return children
 
     def evaluate(self, names: list[str] | None = None, workers: int | None = None) -> list[str]:
         """Run (or finish) the sweeps ``names`` (default: all) that are not done; every policy
@@ -473,11 +527,14 @@ class Pipeline:
 
         with locked(self.layout) as lock_fd:
             self._keep_fds = (lock_fd,)
-            if "record" in stages and pick(self.study.datasets) != []:
-                names = pick(self.study.datasets)
-                self.record(names, jobs, needed_only=names is None and "train" in stages)
-            if "train" in stages and pick(self.study.policies) != []:
-                self.train(pick(self.study.policies), jobs)
+            datasets, policies = pick(self.study.datasets), pick(self.study.policies)
+            record, train = "record" in stages and datasets != [], "train" in stages and policies != []
+            if record and train:
+                self.record_and_train(datasets, policies, jobs)
+            elif record:
+                self.record(datasets, jobs)
+            elif train:
+                self.train(policies, jobs)
             if "evaluate" in stages and pick(self.study.evaluations) != []:
                 self.evaluate(pick(self.study.evaluations), workers)
             if "tables" in stages:

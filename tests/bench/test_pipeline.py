@@ -136,3 +136,27 @@ def test_measured_cells_count_failed_episodes_as_unsuccessful():
     cells = paper_comparison.measured_cells({"records": records})["adapter"]
     assert cells[20.0]["n"] == 3 and cells[20.0]["successes"] == 1 and cells[20.0]["partial_pct"] == 50.0
     assert cells[20.0]["ci95_pct"][0] < 33.4 < cells[20.0]["ci95_pct"][1] and cells[75.0]["success_pct"] == 100
+
+
+def test_children_start_after_the_children_they_wait_for_and_are_skipped_when_those_fail(tmp_path):
+    from evla_sim.bench.pipeline import Child, run_children
+
+    finished = []
+
+    def child(name, code="", after=()):
+        argv = [
+            sys.executable,
+            "-c",
+            f"import time; open({str(tmp_path / name)!r}, 'w').write(str(time.time())); {code}",
+        ]
+        return Child(name, argv, tmp_path / f"{name}.log", dict(os.environ), lambda s: finished.append(name), after)
+
+    run_children([child("a"), child("b", after=("a",)), child("c")], jobs=2, progress=False)
+    assert sorted(finished) == ["a", "b", "c"]
+    assert float((tmp_path / "b").read_text()) >= float((tmp_path / "a").read_text())  # b started after a ended
+
+    finished.clear()
+    with pytest.raises(PipelineError) as err:
+        run_children([child("x", "raise SystemExit(3)"), child("y", after=("x",)), child("z")], jobs=1, progress=False)
+    assert "x exited with 3" in str(err.value) and "y skipped: x failed" in str(err.value)
+    assert finished == ["z"] and not (tmp_path / "y").exists()
