@@ -72,3 +72,20 @@ def test_bootstrap_interval_brackets_the_mean_and_is_reproducible():
     lo, hi = bootstrap_mean_interval(values)
     assert lo < sum(values) / len(values) < hi
     assert (lo, hi) == bootstrap_mean_interval(values)
+
+
+@pytest.mark.parametrize("bad", ["0", "-5", "ten"])
+def test_bad_max_episode_steps_are_named(bad):
+    out = run_cli("run", "--max-episode-steps", bad)
+    assert out.returncode == 2 and "--max-episode-steps" in out.stderr and repr(bad) in out.stderr
+
+
+def test_pipeline_status_and_bad_names(tmp_path):
+    out = run_cli("pipeline", "--status", "--root", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0].split() == ["stage", "name", "status", "progress", "seconds"]
+    assert any(line.split()[:3] == ["record", "pickplace-200lux", "todo"] for line in lines)
+    assert any(line.split()[:4] == ["evaluate", "lowlight", "todo", "0/720"] for line in lines)
+    out = run_cli("pipeline", "--only", "nonsense", "--root", str(tmp_path))
+    assert out.returncode == 2 and "unknown name(s) ['nonsense']" in out.stderr and "Traceback" not in out.stderr
