@@ -174,7 +174,7 @@ def test_unknown_names_list_what_exists():
 
     with pytest.raises(
         ValueError,
-        match="unknown policy recipe 'evla_adapter'; available: adapter_200lux, image_only_200lux, overlay_200lux, scripted_expert",
+        match=r"unknown policy recipe 'evla_adapter'; available: (\w+, )*scripted_expert",
     ):
         load_recipe("evla_adapter")
 

@@ -10,17 +10,20 @@ from safetensors.torch import load_file
 
 from evla_sim.bench.presets import Condition, Preset, get_preset
 from evla_sim.bench.run_sweep import run_sweep
+from evla_sim.bench.study import PAPER_STUDY
 from evla_sim.events import EventFrameSpec
 from evla_sim.policies import available_recipes, load_recipe
 
-LEARNED = {"image_only_200lux": "image", "overlay_200lux": "overlay", "adapter_200lux": "adapter"}
+STUDY = {p.name: p.fusion for p in PAPER_STUDY.policies}
+LEARNED = {name: fusion for name, fusion in STUDY.items() if name in set(available_recipes())}
+"""The study's policies whose recipes are committed, with their fusion modes."""
 MAX_CHECKPOINT_BYTES = 10 * 2**20
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_the_learned_recipes_are_committed():
-    assert set(LEARNED) <= set(available_recipes())
+    assert {"image_only_200lux", "overlay_200lux", "adapter_200lux"} <= set(LEARNED)
 
 
 @pytest.mark.parametrize("name", sorted(LEARNED))
@@ -33,6 +36,9 @@ def test_a_committed_checkpoint_is_small_half_precision_and_described(name):
     config = json.loads((folder / "config.json").read_text())
     assert info["config"] == config and config["type"] == "evla" and config["fusion"] == LEARNED[name]
     assert info["steps"] > 0 and info["final_loss"] > 0 and info["dataset_frames"] > 0 and info["parameters"] > 0
+    stamp = folder / "pipeline.json"  # an export of evla-bench pipeline names its finished inputs
+    if stamp.is_file():
+        assert json.loads(stamp.read_text())["complete"] and json.loads(stamp.read_text())["name"] == name
     if LEARNED[name] == "image":
         assert recipe.event_frame is None and config["event_frame"] is None
     else:
