@@ -126,8 +126,9 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
             normalisation), for smoke tests.
         options: with a checkpoint only ``device`` and ``n_action_steps`` (actions executed from
             each predicted chunk before the next is predicted, 1 ... ``chunk_size``; default: the
-            checkpoint's); without, :class:`EvlaConfig` fields (e.g. a tiny size). ``fusion`` defaults to ``"image"`` when ``event_frame`` is None and to
-            ``"adapter"`` otherwise; ``event_frame`` of the config follows ``event_frame``.
+            checkpoint's); without, :class:`EvlaConfig` fields (e.g. a tiny size). ``fusion``
+            defaults to ``"image"`` when ``event_frame`` is None and to ``"adapter"`` otherwise;
+            ``event_frame`` of the config follows ``event_frame``.
     """
     cfg = env.unwrapped.sensor_config
     if checkpoint is not None:
