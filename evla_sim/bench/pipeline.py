@@ -39,15 +39,14 @@ import fcntl
 import hashlib
 import json
 import os
-import subprocess
 import sys
 import time
-from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from evla_sim.bench import study
+from evla_sim.bench.pipeline_processes import Child, PipelineError, child_env, run_children
 from evla_sim.records import write_atomic
 
 DATA_VERSION = 2
@@ -63,10 +62,6 @@ EVAL_VERSION = 1
 STAMP = "pipeline.json"
 STAGES = ("record", "train", "evaluate", "tables")
 CHECKPOINT_EVERY = 250
-
-
-class PipelineError(RuntimeError):
-    """A stage cannot run (missing input, a failed child process, a busy checkout)."""
 
 
 @dataclass(frozen=True)
@@ -177,90 +172,6 @@ def move_stale(layout: Layout, kind: str, name: str, paths: list[Path]) -> list[
         moved.append(target / p.name)
         os.replace(p, moved[-1])
     return moved
-
-
-# -- child processes --------------------------------------------------------------------------
-
-
-@dataclass
-class Child:
-    name: str
-    argv: list[str]
-    log: Path
-    env: dict
-    on_success: Callable[[float], None]
-    after: tuple[str, ...] = ()
-    """Names of children that must finish successfully before this one starts."""
-    process: subprocess.Popen | None = None
-    started: float = 0.0
-
-
-def run_children(children: list[Child], jobs: int, progress: bool = True, keep_fds: tuple[int, ...] = ()) -> None:
-    """Run ``children`` ``jobs`` at a time, in order, each once the children it comes ``after``
-    have succeeded; each one's ``on_success(seconds)`` after it exits 0. The children inherit
-    ``keep_fds`` (the pipeline's lock, so it stays held while any child runs) and are terminated
-    if this function is left by an exception (Ctrl-C, SIGTERM). Raises PipelineError naming the
-    failed ones (and the tail of their logs) and those skipped because of them; the others finish."""
-    pending, running, failed, succeeded = list(children), [], [], set()
-    failed_names: set[str] = set()
-    try:
-        while pending or running:
-            for child in [c for c in pending if failed_names & set(c.after)]:
-                pending.remove(child)
-                failed_names.add(child.name)
-                failed.append(f"{child.name} skipped: {', '.join(sorted(failed_names & set(child.after)))} failed")
-            ready = [c for c in pending if set(c.after) <= succeeded]
-            while ready and len(running) < jobs:
-                child = ready.pop(0)
-                pending.remove(child)
-                child.log.parent.mkdir(parents=True, exist_ok=True)
-                with open(child.log, "ab") as log:
-                    log.write(f"\n# {time.strftime('%F %T')} {' '.join(child.argv)}\n".encode())
-                    child.process = subprocess.Popen(
-                        child.argv, stdout=log, stderr=subprocess.STDOUT, env=child.env, pass_fds=keep_fds
-                    )
-                child.started = time.perf_counter()
-                running.append(child)
-                if progress:
-                    print(f"evla-bench pipeline: started {child.name} (log {child.log})", flush=True)
-            if not running:
-                if pending and not any(failed_names & set(c.after) for c in pending):
-                    names = [c.name for c in pending]
-                    raise PipelineError(f"{names} wait on children that are not in this schedule")
-                continue  # what is left waits on a failed child: reported on the next pass
-            time.sleep(1.0)
-            for child in list(running):
-                code = child.process.poll()
-                if code is None:
-                    continue
-                running.remove(child)
-                seconds = time.perf_counter() - child.started
-                if code == 0:
-                    child.on_success(seconds)
-                    succeeded.add(child.name)
-                    if progress:
-                        print(f"evla-bench pipeline: {child.name} finished in {seconds / 60:.1f} min", flush=True)
-                else:
-                    failed_names.add(child.name)
-                    tail = child.log.read_text(errors="replace").splitlines()[-15:]
-                    failed.append(f"{child.name} exited with {code}; the end of {child.log}:\n" + "\n".join(tail))
-    finally:
-        for child in running:  # only when leaving by an exception: stop what still runs
-            child.process.terminate()
-        for child in running:
-            child.process.wait()
-    if failed:
-        raise PipelineError("\n\n".join(failed))
-
-
-def _child_env(threads: int | None) -> dict:
-    env = dict(os.environ)
-    env.setdefault("MUJOCO_GL", "egl")
-    env.setdefault("HF_HUB_OFFLINE", "1")
-    if threads:
-        env["OMP_NUM_THREADS"] = str(threads)
-        env.setdefault("LP_NUM_THREADS", str(threads))
-    return env
 
 
 def _count_lines(path: Path, containing: str = "") -> int:
@@ -379,9 +290,7 @@ class Pipeline:
             rows.append(self._row("train", plan.name, status, f"{step}/{plan.steps} steps", stamp))
         for plan in self.study.evaluations:
             stamp = read_stamp(L.results(plan.name) / STAMP) or {}
-            preset = self.preset(plan)
-            planned = len(plan.policies) * len(preset.variants) * len(preset.conditions) * len(plan.seeds)
-            planned *= 10 if plan.configs is None else len(plan.configs)
+            planned = len(self._jobs(plan))
             scored = _count_lines(L.results(plan.name) / "results.jsonl")
             rows.append(
                 self._row("evaluate", plan.name, self.evaluation_status(plan), f"{scored}/{planned} episodes", stamp)
@@ -505,6 +414,13 @@ class Pipeline:
             ran.append(plan.name)
         return ran
 
+    def _jobs(self, plan: study.EvaluationPlan) -> list:
+        """The sweep's episodes, as ``evla-bench run`` plans them."""
+        from evla_sim.bench.sweep import plan_jobs
+
+        configs = None if plan.configs is None else list(plan.configs)
+        return plan_jobs(self.preset(plan), plan.policies, configs=configs, seeds=plan.seeds)
+
     def tables(self) -> list[Path]:
         """``benchmarks/results/paper_comparison.md`` and ``.json`` from the results there."""
         from evla_sim.bench import paper_comparison
@@ -569,7 +485,7 @@ class Pipeline:
             f"record {plan.name}",
             argv,
             L.logs / f"record-{plan.name}.log",
-            _child_env(threads),
+            child_env(threads),
             lambda s: write_stamp(stamp_path, "record", plan.name, inputs, True, previous + s),
         )
 
@@ -598,7 +514,7 @@ class Pipeline:
             stamp = write_stamp(stamp_path, "train", plan.name, inputs, True, previous + seconds)
             write_atomic(L.checkpoint(plan.name) / STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
 
-        return Child(f"train {plan.name}", argv, L.logs / f"train-{plan.name}.log", _child_env(threads), finish)
+        return Child(f"train {plan.name}", argv, L.logs / f"train-{plan.name}.log", child_env(threads), finish)
 
 
 def write_recipe(layout: Layout, plan: study.PolicyPlan) -> Path:
