@@ -2,6 +2,8 @@
 
 Usage::
 
+    evla-bench table1                       # the main job: the sim's Tab. 1 from the committed
+                                            # policies (image only, overlay, adapter, expert)
     evla-bench expert                       # scripted expert, 10 fixed configurations of each task
                                             # at 200, 75, 40 and 20 lux: the partial-credit tables
     evla-bench expert --task EVLA/PickPlace-v0 --seeds 50 --lux 200 20   # 50 random spawns
@@ -19,7 +21,8 @@ Usage::
 
 Every ``--json`` result records its context (commit, package versions, CPU, MUJOCO_GL).
 ``sensors`` needs no rendering and finishes in well under a minute on two cores; ``expert``
-with the defaults (120 episodes) takes about 10-15 minutes on two cores.
+with the defaults (120 episodes) takes about 10-15 minutes on two cores, ``table1`` (160
+episodes) about half an hour.
 """
 
 from __future__ import annotations
@@ -94,6 +97,40 @@ def _expert(args: argparse.Namespace) -> int:
     if args.json:
         _write_json_atomic(Path(args.json), result)
         print(f"wrote {args.json}")
+    return 0 if result["failed"] == 0 else 1
+
+
+def _table1(args: argparse.Namespace) -> int:
+    """The sim's Tab. 1 from the committed policies: tables, the paper beside it, the files."""
+    from evla_sim.bench import table1
+    from evla_sim.bench.report import format_tables
+
+    out = Path(args.out or "evla-runs/table1")
+    try:
+        result = table1.run(
+            out,
+            lux=tuple(args.lux),
+            configs=_parse_configs(args.configs),
+            seeds=tuple(args.seeds),
+            max_episode_steps=args.max_episode_steps,
+            workers=args.workers,
+            resume=args.resume,
+            progress=not args.no_progress,
+        )
+    except (ValueError, ImportError) as err:  # ImportError: names the extra to install
+        print(f"evla-bench: error: {err}", file=sys.stderr)
+        return 2
+    print(format_tables(result["tables"]))
+    print()
+    print(table1.paper_table(result, out))
+    rate = result["episodes_per_hour"]
+    print(
+        f"{result['episodes']} episodes ({result['episodes_this_invocation']} run now"
+        + (f", {rate:.0f} episodes/hour" if rate else "")
+        + f"); {result['failed']} failed"
+    )
+    print(f"heatmap: {out / 'heatmap.png'}")
+    print(f"results: {out}/ (results.json, results.jsonl, results.csv, table.txt)")
     return 0 if result["failed"] == 0 else 1
 
 
@@ -326,6 +363,35 @@ def build_parser() -> argparse.ArgumentParser:
     sensors.add_argument("--quick", action="store_true", help="shorter streams, fewer repeats")
     sensors.add_argument("--no-progress", action="store_true", help="no progress bar")
     sensors.set_defaults(func=_sensors)
+
+    table1 = sub.add_parser(
+        "table1",
+        help="the main job: the sim's Tab. 1 (Pick-Place, low light) from the committed policies",
+        description="Score the committed image_only, overlay and adapter policies and the scripted expert on "
+        "the fixed Pick-Place configurations in low light (the sim's Tab. 1), print the partial-credit and "
+        "success tables beside the paper's, and keep the results in --out.",
+    )
+    table1.add_argument(
+        "--lux", type=_lux, nargs="+", default=[75.0, 40.0, 30.0, 20.0], help="levels of Tab. 1 (75 40 35 30 25 20)"
+    )
+    table1.add_argument("--configs", default="all", help="fixed configurations: 'all' or e.g. 0,3,7")
+    table1.add_argument("--seeds", type=int, nargs="+", default=[0], help="reset seeds per configuration")
+    table1.add_argument(
+        "--max-episode-steps",
+        type=_positive_steps,
+        default=600,
+        metavar="N",
+        help="cut each episode at N control steps (30 Hz; default 600, as in the full study)",
+    )
+    table1.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    table1.add_argument(
+        "--out",
+        default=None,
+        help="the run folder (default evla-runs/table1; an existing run needs --resume or another --out)",
+    )
+    table1.add_argument("--resume", action="store_true", help="finish the run recorded in --out")
+    table1.add_argument("--no-progress", action="store_true")
+    table1.set_defaults(func=_table1)
 
     expert = sub.add_parser("expert", help="scripted expert through the full env: partial-credit table")
     expert.add_argument(

@@ -106,35 +106,42 @@ def _fmt(v) -> str:
     return "-" if v is None else f"{v:g}"
 
 
+def compare_evaluation(name: str, results: dict, where: str) -> dict:
+    """One evaluation of PAPER (``name``) against a sweep's ``results`` (its results.json),
+    found at ``where`` (a path, for the report)."""
+    paper = PAPER[name]
+    cells = measured_cells(results)
+    rows = []
+    for row, (paper_label, paper_values) in paper["rows"].items():
+        sim = cells.get(row, {})
+        paper_curve = dict(zip(paper["lux"], paper_values)) if paper_values else {}
+        rows.append(
+            {
+                "row": row,
+                "paper_label": paper_label,
+                "paper_success_pct": {str(k): v for k, v in paper_curve.items()},
+                "sim": {f"{lux:g}": c for lux, c in sorted(sim.items(), reverse=True)},
+                "sim_below_half": lux_below_half({lux: c["success_pct"] for lux, c in sim.items()}),
+                "paper_below_half": lux_below_half({k: v for k, v in paper_curve.items() if v is not None}),
+            }
+        )
+    return {
+        "title": paper["title"],
+        "lux": list(paper["lux"]),
+        "rows": rows,
+        "results": where,
+        "commit": results["context"].get("commit"),
+    }
+
+
 def compare(results_dir: Path) -> dict:
-    """The comparison of every evaluation in PAPER whose results.json exists."""
+    """The comparison of every evaluation in PAPER whose results.json exists in
+    ``results_dir/<evaluation>/``."""
     out = {}
-    for name, paper in PAPER.items():
+    for name in PAPER:
         path = Path(results_dir) / name / "results.json"
-        if not path.is_file():
-            continue
-        results = json.loads(path.read_text())
-        cells = measured_cells(results)
-        rows = []
-        for row, (paper_label, paper_values) in paper["rows"].items():
-            sim = cells.get(row, {})
-            paper_curve = dict(zip(paper["lux"], paper_values)) if paper_values else {}
-            rows.append(
-                {
-                    "row": row,
-                    "paper_label": paper_label,
-                    "paper_success_pct": {str(k): v for k, v in paper_curve.items()},
-                    "sim": {f"{lux:g}": c for lux, c in sorted(sim.items(), reverse=True)},
-                    "sim_below_half": lux_below_half({lux: c["success_pct"] for lux, c in sim.items()}),
-                    "paper_below_half": lux_below_half({k: v for k, v in paper_curve.items() if v is not None}),
-                }
-            )
-        out[name] = {
-            "title": paper["title"],
-            "lux": list(paper["lux"]),
-            "rows": rows,
-            "commit": results["context"].get("commit"),
-        }
+        if path.is_file():
+            out[name] = compare_evaluation(name, json.loads(path.read_text()), f"benchmarks/results/{name}/")
     return out
 
 
@@ -143,19 +150,19 @@ def to_markdown(comparison: dict) -> str:
         "# The sim's tables beside the paper's (Pick-Place success %)",
         "",
         (
-            "Each sim cell: success % of its episodes (10 fixed configurations x 2 seeds), its 95 % Wilson "
+            "Each sim cell: success % of its episodes (the fixed configurations x seeds of the run), its 95 % Wilson "
             "interval, and the mean partial credit (pick 50 % + place 50 %). Paper cells: success % of 20 "
             "real trials. `< 50 %` gives where each curve first falls below 50 % success, linear in lux "
             "between the two bracketing levels."
         ),
     ]
-    for name, table in comparison.items():
+    for table in comparison.values():
         lux = table["lux"]
         blocks += [
             "",
             f"## {table['title']}",
             "",
-            f"results: `benchmarks/results/{name}/` (commit {table['commit']})",
+            f"results: `{table['results']}` (commit {table['commit']})",
             "",
         ]
         blocks.append("| method | | " + " | ".join(f"{lx:g} lux" for lx in lux) + " | < 50 % |")

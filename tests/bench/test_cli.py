@@ -89,3 +89,31 @@ def test_pipeline_status_and_bad_names(tmp_path):
     assert any(line.split()[:4] == ["evaluate", "lowlight", "todo", "0/720"] for line in lines)
     out = run_cli("pipeline", "--only", "nonsense", "--root", str(tmp_path))
     assert out.returncode == 2 and "unknown name(s) ['nonsense']" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_table1_main_job_scores_the_committed_policies_beside_the_paper(tmp_path):
+    """The main job's whole path on one configuration at 20 lux, episodes cut at 15 steps: every
+    committed policy loads and runs, the paper's Tab. 1 rows print beside the sim's, and the
+    results folder is kept and named."""
+    out = run_cli(
+        "table1", "--lux", "20", "--configs", "3", "--max-episode-steps", "15", "--workers", "1", "--no-progress",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    kept = tmp_path / "evla-runs" / "table1"
+    result = json.loads((kept / "results.json").read_text())
+    assert result["episodes"] == 4 and result["failed"] == 0
+    assert {r["job"]["policy"] for r in result["records"]} == {"image_only", "overlay", "adapter", "scripted_expert"}
+    assert all(r["steps"] <= 15 and r["job"]["condition"]["lux"] == 20 for r in result["records"])
+    assert "| Image only | paper | 100 | 80 | 70 | 35 | 0 | 0 |" in out.stdout
+    assert "| Event adapter | paper | 100 | 100 | 95 | 90 | 90 | 90 |" in out.stdout
+    for policy in ("image_only", "overlay", "adapter", "scripted_expert"):
+        assert f"| {policy} | sim | - | - | - | - | - | " in out.stdout  # only the 20-lux cell ran
+    assert f"heatmap: {kept.relative_to(tmp_path) / 'heatmap.png'}" in out.stdout
+    assert (kept / "heatmap.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_table1_refuses_a_level_outside_tab1():
+    out = run_cli("table1", "--lux", "50", "--no-progress")
+    assert out.returncode == 2
+    assert "no condition at 50 lux; its levels: 75, 40, 35, 30, 25, 20" in out.stderr
