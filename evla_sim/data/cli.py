@@ -7,12 +7,23 @@ Usage::
     evla-record --out data/pp --task EVLA/PickPlace-v0 --episodes-per-lux 10 --recovery 4 --resume
     evla-record --out data/dark --lux 20 --episodes-per-lux 6 --recovery 0   # any lux levels
     evla-record --out data/demos --plan               # print the plan, record nothing
+    evla-record export-aedat4 --dataset data/demos --episode 0 --out ep0.aedat4
+    evla-record --real --port /dev/ttyACM0 --leader-port /dev/ttyACM1 --out data/real \\
+        --instruction "Pick up the red cube and place it in the cup." --episodes 10
 
 The paper's mix: for each task, demonstrations at 200, 100, 75 and 40 lux, half from the home
 arm pose and half from a random pose, plus 20 recovery episodes from random poses at 200 lux.
 Failed expert attempts are not saved (they are counted, logged in ``meta/evla_sim/episodes.jsonl``
 and retried with a new seed). A killed recording loses at most the episode in progress;
 ``--resume`` continues it, or appends the new slots of a larger plan.
+
+``--real`` records teleoperated demonstrations on the real SO100 (a leader arm drives the
+follower, the wrist DAVIS346 films) in exactly this dataset format; see
+:mod:`evla_sim.data.real_recorder` and the ``evla_sim.real`` driver.
+
+``export-aedat4`` writes one recorded episode's raw events and APS frames to an AEDAT4 file
+(iniVation's DV format, through dv-processing: the ``real`` extra); see
+:mod:`evla_sim.data.aedat4_export`.
 
 Read the dataset with LeRobot (``LeRobotDataset(repo_id, root=OUT)``) and the raw events with
 ``evla_sim.data.EventStore(OUT)``. Exit status: 0 done, 2 bad arguments or output folder,
@@ -72,13 +83,137 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", action="store_true", help="print the episode plan and exit")
     p.add_argument("--json", default=None, help="write the recording report (counts, frames/s, sizes) here")
     p.add_argument("--no-progress", action="store_true")
+    real = p.add_argument_group(
+        "real robot (--real): teleoperated demonstrations with a leader arm, in the same dataset format"
+    )
+    real.add_argument("--real", action="store_true", help="record the real SO100 and DAVIS346, driven by a leader arm")
+    real.add_argument("--instruction", default=None, help="the episodes' language instruction (required with --real)")
+    real.add_argument("--episodes", type=int, default=1, help="real episodes to record")
+    real.add_argument("--episode-time-s", type=float, default=30.0, help="length of a real episode (s)")
+    real.add_argument("--port", default=None, help="the follower's serial port")
+    real.add_argument("--leader-port", default=None, help="the leader arm's serial port")
+    real.add_argument("--robot-id", default="evla_follower", help="the follower's calibration name")
+    real.add_argument("--leader-id", default="evla_leader", help="the leader's calibration name")
+    real.add_argument("--calibration-dir", default=None, help="where lerobot-calibrate saved both calibrations")
+    real.add_argument("--max-relative-target", type=float, default=10.0, help="per-step target limit (degrees)")
+    real.add_argument("--no-motion-limit", action="store_true", help="turn max_relative_target off (explicit consent)")
+    real.add_argument("--camera-serial", default=None, help="the DAVIS346's serial number")
+    real.add_argument("--camera-biases", default=None, help="a DAVIS346 bias file (JSON)")
+    real.add_argument("--replay", default=None, help="an AEDAT4 recording in place of the live camera")
+    real.add_argument("--fake-arms", action="store_true", help="simulated follower and leader servos (no hardware)")
     return p
+
+
+def _record_real(args) -> int:
+    """``evla-record --real``: exit 0 done, 2 bad arguments or a device missing, 130 interrupted."""
+    from evla_sim.data.real_recorder import RealRecorder
+    from evla_sim.data.recorder import RecordingError
+    from evla_sim.data.settings import RecordingSettings
+    from evla_sim.data.writer import quiet_lerobot_output
+    from evla_sim.events import EventFrameSpec
+    from evla_sim.real.arm import RealDeviceError
+    from evla_sim.real.camera import CameraNotFoundError
+    from evla_sim.real.cli import build_env
+    from evla_sim.real.teleop import LeaderArmPolicy, LeaderConfig, make_so100_leader
+    from evla_sim.robot import CONTROL_HZ
+
+    quiet_lerobot_output()
+    env = leader = None
+    try:
+        if not args.instruction:
+            raise ValueError("--real needs --instruction (the language instruction stored with every frame)")
+        if args.episodes < 1 or not args.episode_time_s > 0:
+            raise ValueError(
+                f"--episodes must be >= 1 and --episode-time-s > 0; got {args.episodes}, {args.episode_time_s}"
+            )
+        steps = max(1, round(args.episode_time_s * CONTROL_HZ))
+        env_args = argparse.Namespace(**vars(args))
+        env_args.__dict__.update(
+            fake_arm=args.fake_arms, dry_run=False, replay_speed="recorded", task=args.instruction, max_steps=steps
+        )
+        env = build_env(env_args)
+        leader_config = LeaderConfig(
+            port=args.leader_port or ("/dev/evla-fake-leader" if args.fake_arms else ""),
+            leader_id=args.leader_id,
+            calibration_dir=env.arm.config.calibration_dir if args.fake_arms else args.calibration_dir,
+        )
+        if args.fake_arms:
+            from evla_sim.real.fake_bus import make_fake_leader
+
+            teleop = make_fake_leader(leader_config)
+        else:
+            teleop = make_so100_leader(leader_config)
+        leader = LeaderArmPolicy(leader_config, teleop)
+        leader.connect()
+        cam = env.sensor_config
+        settings = RecordingSettings(
+            width=cam.width,
+            height=cam.height,
+            exposure_s=cam.exposure_s,
+            bayer=cam.bayer,
+            event_frame=EventFrameSpec(
+                window=args.event_window, window_size=args.event_window_size, representation=args.representation
+            ),
+            max_episode_steps=steps,
+        )
+        recorder = RealRecorder(
+            Path(args.out), env, leader, settings, repo_id=args.repo_id, resume=args.resume,
+            image_writer_threads=args.image_writer_threads,
+        )  # fmt: skip
+    except (ValueError, ImportError, RecordingError, RealDeviceError, CameraNotFoundError) as err:
+        print(f"evla-record: error: {err}", file=sys.stderr)
+        for device in (leader, env):
+            if device is not None:
+                device.close()
+        return 2
+    try:
+        report = recorder.record_episodes(args.episodes, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print("\nevla-record: interrupted; the episode in progress was dropped, the arm released.", file=sys.stderr)
+        return 130
+    finally:
+        leader.close()
+        env.close()
+    print(report.format())
+    return 0
+
+
+def _export_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="evla-record export-aedat4",
+        description="Write one recorded episode's raw events and APS frames to an AEDAT4 file.",
+    )
+    p.add_argument("--dataset", required=True, help="an evla-record dataset folder")
+    p.add_argument("--episode", type=int, required=True, help="episode index")
+    p.add_argument("--out", required=True, help="the new .aedat4 file")
+    return p
+
+
+def export_aedat4_main(argv: list[str]) -> int:
+    """``evla-record export-aedat4``: exit 0 done, 2 bad arguments, a missing dataset or extra."""
+    args = _export_parser().parse_args(argv)
+    from evla_sim.data.aedat4_export import export_episode_aedat4
+    from evla_sim.data.writer import quiet_lerobot_output
+
+    quiet_lerobot_output()
+    try:
+        summary = export_episode_aedat4(Path(args.dataset), args.episode, Path(args.out))
+    except (ValueError, ImportError, FileNotFoundError) as err:  # RecordingError is a ValueError
+        print(f"evla-record export-aedat4: error: {err}", file=sys.stderr)
+        return 2
+    print(summary.format())
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports MuJoCo
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["export-aedat4"]:
+        return export_aedat4_main(argv[1:])
     args = _parser().parse_args(argv)
+    if args.real:
+        return _record_real(args)
 
     from evla_sim.data.plan import paper_mix
     from evla_sim.data.recorder import Recorder, RecordingError
