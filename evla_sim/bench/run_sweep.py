@@ -11,7 +11,7 @@ from tqdm.auto import tqdm
 
 from evla_sim.bench import report
 from evla_sim.bench.presets import Preset
-from evla_sim.bench.sweep import execute, plan_jobs, run_job
+from evla_sim.bench.sweep import execute, execution_order, plan_jobs, run_job
 from evla_sim.provenance import run_context
 from evla_sim.records import ResultsFile, write_atomic
 
@@ -69,7 +69,7 @@ def run_sweep(
     unknown = set(done) - {j.key for j in jobs}
     if unknown:
         raise ValueError(f"{results.path} holds {len(unknown)} job(s) not in this sweep, e.g. {min(unknown)!r}")
-    todo = [j for j in jobs if j.key not in done]
+    todo = execution_order([j for j in jobs if j.key not in done])
     bar = tqdm(total=len(jobs), initial=len(done), desc=f"{preset.name} episodes", unit="ep", disable=not progress)
     start = time.perf_counter()
 

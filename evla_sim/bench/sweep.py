@@ -90,6 +90,21 @@ def plan_jobs(
     return jobs
 
 
+def execution_order(jobs: list[Job]) -> list[Job]:
+    """The order a sweep runs ``jobs`` in: round r holds the r-th episode of every cell (task x
+    policy x variant x condition), in table order, so a sweep stopped part-way has every cell at
+    nearly the same count (the same configurations and seeds) instead of some cells complete and
+    others empty. Results files and tables keep the table order of :func:`plan_jobs`."""
+    seen: dict[tuple, int] = {}
+    rounds = []
+    for job in jobs:
+        cell = (job.task, job.policy, job.variant.label, job.condition.label)
+        rounds.append(seen.get(cell, 0))
+        seen[cell] = rounds[-1] + 1
+    order = sorted(range(len(jobs)), key=lambda i: rounds[i])  # stable: table order within a round
+    return [jobs[i] for i in order]
+
+
 def rerun_path(rerun_dir: str | Path, job: Job) -> Path:
     """Where ``--rerun DIR`` saves a job's recording: one .rrd per episode, named by its key."""
     name = "".join(c if c.isalnum() or c in "-_=." else "_" for c in job.key)

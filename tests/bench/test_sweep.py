@@ -8,7 +8,7 @@ import pytest
 
 from evla_sim.bench.presets import Condition, Preset, get_preset
 from evla_sim.bench.run_sweep import run_sweep
-from evla_sim.bench.sweep import execute, plan_jobs, run_job
+from evla_sim.bench.sweep import execute, execution_order, plan_jobs, run_job
 from evla_sim.records import ResultsFile
 
 SMALL = {"width": 86, "height": 64}
@@ -290,6 +290,22 @@ def test_a_preset_can_be_cut_to_some_lux_levels():
     assert smoke.with_lux([20.0, 200.0]).conditions == smoke.conditions  # the preset's order
     with pytest.raises(ValueError, match="preset 'smoke' has no condition at 30 lux; its levels: 200, 20"):
         smoke.with_lux([30.0])
+
+
+def test_a_sweep_runs_one_episode_of_every_cell_before_a_second_of_any():
+    """So a sweep stopped after k rounds holds every cell with the same k episodes."""
+    jobs = plan_jobs(TINY, ["scripted_expert", "image_only"], configs=[0, 1, 2], seeds=[0, 1])
+    order = execution_order(jobs)
+    assert sorted(j.key for j in order) == sorted(j.key for j in jobs)  # a permutation
+    cells = {(j.policy, j.condition.label) for j in jobs}
+    assert len(cells) == 4 and len(jobs) == 24
+    for k in range(6):  # round k: the k-th (config, seed) of each cell, cells in table order
+        round_k = order[4 * k : 4 * (k + 1)]
+        assert {(j.policy, j.condition.label) for j in round_k} == cells
+        assert {(j.config, j.seed) for j in round_k} == {(k // 2, k % 2)}
+    assert [(j.policy, j.condition.label) for j in order[:4]] == [
+        (j.policy, j.condition.label) for j in jobs if (j.config, j.seed) == (0, 0)
+    ]
 
 
 def test_killing_a_sweep_ends_its_pool_workers(tmp_path):
