@@ -11,6 +11,8 @@ Usage::
     evla-bench run --preset lowlight --out runs/ll --resume   # finish a killed run
     evla-bench run --executor ray --address auto     # the same sweep on a Ray cluster
     evla-bench run --preset smoke --rerun rrd/       # ... and one Rerun recording per episode
+    evla-bench run --preset smoke --policy outputs/train/act/checkpoints/last/pretrained_model
+                                            # any LeRobot checkpoint folder beside the recipes
     evla-bench compare runs/ll benchmarks/results/main   # CI gate: exit 1 if a cell regressed
     evla-bench pipeline                     # the paper study: record, train, evaluate, tables
     evla-bench pipeline --status            # what is done, partial, stale or to do
@@ -421,7 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--policy",
         nargs="+",
         default=["scripted_expert"],
-        help="policy recipes: names in policies/ or paths of recipe .json files",
+        help="policy recipes: names in policies/, paths of recipe .json files, or LeRobot checkpoint folders",
     )
     run.add_argument("--task", type=_check_task, nargs="+", default=None, help="default: the preset's tasks")
     run.add_argument("--configs", default="all", help="fixed configurations: 'all' or e.g. 0,3,7")

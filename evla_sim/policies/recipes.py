@@ -14,8 +14,8 @@ A recipe is a JSON object::
       "options": {}                         # kind "entry_point" only: factory keyword arguments
     }
 
-Kinds: ``"scripted"`` is the task's privileged-state expert (:func:`evla_sim.experts.for_env`),
-which reads no camera. ``"entry_point"`` imports ``factory`` and calls
+Kinds (``"checkpoint"``: below): ``"scripted"`` is the task's privileged-state expert
+(:func:`evla_sim.experts.for_env`), which reads no camera. ``"entry_point"`` imports ``factory`` and calls
 ``factory(env=env, event_frame=spec, **options)`` (plus ``checkpoint=PATH`` when the recipe
 names one, resolved against the recipe file's folder), which must return a Policy: the way to
 score your own policy with ``evla-bench`` without changing evla-sim. The module must be
@@ -25,6 +25,11 @@ importable where the episodes run (installed, or on ``PYTHONPATH`` for the sweep
 Recipes are found by name in the folders of the ``EVLA_POLICY_PATH`` environment variable
 (``os.pathsep``-separated, searched first, in order) and then in evla-sim's own ``policies/``;
 the sweep's worker processes inherit it.
+
+A LeRobot ``PreTrainedPolicy`` checkpoint folder (``config.json`` with a policy ``type``, the
+weights and the processor files, as ``save_pretrained`` and ``lerobot-train`` write them) given
+instead of a recipe name is a recipe of kind ``"checkpoint"``: its event frame is the one its
+config names (:mod:`evla_sim.policies.lerobot_checkpoint`), its identity the hash of the folder.
 """
 
 from __future__ import annotations
@@ -39,7 +44,8 @@ from pathlib import Path
 from evla_sim.events.spec import EventFrameSpec
 from evla_sim.paths import data_dir
 
-KINDS = ("scripted", "entry_point")
+KINDS = ("scripted", "entry_point", "checkpoint")
+CHECKPOINT_FACTORY = "evla_sim.policies.lerobot_checkpoint:make_lerobot_policy"
 FIELDS = ("name", "kind", "description", "event_frame", "checkpoint", "entry_point", "options")
 
 
@@ -113,6 +119,9 @@ def load_recipe(name: str) -> PolicyRecipe:
         ValueError: naming the recipe and the problem (unknown name, malformed JSON, a missing
             or unknown field, a bad event-frame spec, a missing checkpoint).
     """
+    folder = Path(name).expanduser()
+    if folder.is_dir():
+        return checkpoint_recipe(folder)
     path = _recipe_path(name)
     text = path.read_bytes()
     try:
@@ -137,6 +146,13 @@ def load_recipe(name: str) -> PolicyRecipe:
             f"policy recipe {recipe_name!r} of kind 'entry_point' needs \"entry_point\": "
             f'"package.module:factory"; got {entry_point!r}'
         )
+    if kind == "checkpoint":
+        if not raw.get("checkpoint") or entry_point is not None:
+            raise ValueError(
+                f"policy recipe {recipe_name!r} of kind 'checkpoint' names a LeRobot checkpoint folder in "
+                f'"checkpoint" and no entry_point; got checkpoint={raw.get("checkpoint")!r}, entry_point={entry_point!r}'
+            )
+        entry_point = CHECKPOINT_FACTORY
     if not isinstance(options, dict):
         raise ValueError(f"policy recipe {recipe_name!r}: options must be a JSON object; got {options!r}")
     digest = hashlib.sha256(text)
@@ -155,6 +171,38 @@ def load_recipe(name: str) -> PolicyRecipe:
         sha256=digest.hexdigest(),
         entry_point=entry_point,
         options=dict(options),
+    )
+
+
+def checkpoint_recipe(folder: Path) -> PolicyRecipe:
+    """The recipe of a LeRobot checkpoint folder (module docstring).
+
+    Raises:
+        ValueError: the folder is not a checkpoint (no ``config.json`` with a policy ``type``).
+    """
+    from evla_sim.policies.lerobot_checkpoint import checkpoint_config, checkpoint_event_frame
+
+    folder = folder.resolve()
+    raw = checkpoint_config(folder)
+    if raw is None:
+        raise ValueError(
+            f"{str(folder)!r} is a folder but no LeRobot policy checkpoint (no config.json with a policy type)"
+        )
+    try:
+        spec = checkpoint_event_frame(raw)
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"checkpoint {str(folder)!r}: bad event_frame in config.json: {err}") from None
+    digest = hashlib.sha256(b"lerobot-checkpoint")
+    _hash_checkpoint(digest, folder)
+    return PolicyRecipe(
+        name=str(folder),
+        kind="checkpoint",
+        description=f"LeRobot {raw['type']} checkpoint {folder}",
+        event_frame=spec,
+        checkpoint=str(folder),
+        path=str(folder),
+        sha256=digest.hexdigest(),
+        entry_point=CHECKPOINT_FACTORY,
     )
 
 

@@ -112,16 +112,50 @@ def load_vision_weights(vit: VisionTransformer, path: str | Path) -> list[str]:
 
 class Fuse(nn.Module):
     """Fuse(F, E) = F + MLP(Concat(F, E)) over the channel axis (Eq. 6), zero-initialised output
-    layer so that Fuse(F, E) = F at initialisation."""
+    layer so that Fuse(F, E) = F at initialisation.
 
-    def __init__(self, dim: int, hidden: int):
+    Args:
+        dim: channels of the image tokens F (and of the output).
+        hidden: hidden width of the MLP; None: the MLP is one linear layer from the
+            concatenation to ``dim``.
+        event_dim: channels of the event tokens E; when it differs from ``dim``, E is first
+            projected to ``dim`` by a linear layer (``project``), as the paper's supplement does
+            for SigLIP (384-d event features projected to 768 before the concatenation).
+    """
+
+    def __init__(self, dim: int, hidden: int | None, event_dim: int | None = None):
         super().__init__()
-        self.mlp = nn.Sequential(nn.Linear(2 * dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
+        event_dim = dim if event_dim is None else event_dim
+        self.project = None if event_dim == dim else nn.Linear(event_dim, dim)
+        if hidden is None:
+            self.mlp = nn.Sequential(nn.Linear(2 * dim, dim))
+        else:
+            self.mlp = nn.Sequential(nn.Linear(2 * dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
         nn.init.zeros_(self.mlp[-1].weight)
         nn.init.zeros_(self.mlp[-1].bias)
 
     def forward(self, image_tokens: Tensor, event_tokens: Tensor) -> Tensor:
+        if self.project is not None:
+            event_tokens = self.project(event_tokens)
         return image_tokens + self.mlp(torch.cat([image_tokens, event_tokens], dim=-1))
+
+
+def event_adapter_modules(
+    image_dim: int,
+    event_dim: int,
+    heads: int,
+    mlp_ratio: float,
+    fusion_hidden: int | None,
+    count: int,
+) -> tuple[nn.ModuleList, nn.ModuleList]:
+    """The hierarchical event adapter's trainable parts (Eq. 6), shared by the small family's
+    :class:`EvlaEncoder` and the SmolVLA variant (:mod:`evla_sim.policies.smolvla_evla`): the
+    event branch, ``count`` timm transformer blocks G_1..G_K of width ``event_dim``, and one
+    :class:`Fuse` per fusion depth (image tokens of width ``image_dim``). Built in that order
+    (blocks, then fuse modules), so a seeded construction is reproducible."""
+    blocks = nn.ModuleList(Block(event_dim, heads, mlp_ratio=mlp_ratio, qkv_bias=True) for _ in range(count))
+    fuse = nn.ModuleList(Fuse(image_dim, fusion_hidden, event_dim) for _ in range(count))
+    return blocks, fuse
 
 
 class EvlaEncoder(nn.Module):
@@ -151,12 +185,14 @@ class EvlaEncoder(nn.Module):
         self.fusion_depths = list(config.fusion_depths) if adapter else []
         if adapter:
             dim = config.vit_dim
-            self.event_blocks = nn.ModuleList(
-                Block(dim, config.vit_heads, mlp_ratio=config.adapter_mlp_ratio, qkv_bias=True)
-                for _ in self.fusion_depths
+            self.event_blocks, self.fuse = event_adapter_modules(
+                dim,
+                dim,
+                config.vit_heads,
+                config.adapter_mlp_ratio,
+                config.fusion_hidden_dim or dim,
+                len(self.fusion_depths),
             )
-            hidden = config.fusion_hidden_dim or dim
-            self.fuse = nn.ModuleList(Fuse(dim, hidden) for _ in self.fusion_depths)
 
     def embed(self, x: Tensor) -> Tensor:
         """The shared patch + position embedding P(.): (B, 3, H, W) -> (B, N, dim) tokens."""

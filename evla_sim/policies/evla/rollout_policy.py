@@ -95,6 +95,11 @@ class EvlaRolloutPolicy:
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.policy.parameters())
 
+    def model_input(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """The pre-processor's input for one observation (with ``obs["overlay"]`` already set
+        for overlay fusion); a subclass for another policy family overrides it."""
+        return observation_to_model_input(obs, self.policy.config)
+
     def __call__(self, obs: dict[str, Any]) -> np.ndarray:
         if self._overlay is not None:
             if "events" not in obs:
@@ -104,7 +109,7 @@ class EvlaRolloutPolicy:
             if self._overlay is not None:
                 obs = dict(obs)
                 obs["overlay"] = self._overlay.overlay(np.asarray(obs["image"]), int(self._clock()))
-            batch = self.preprocessor(observation_to_model_input(obs, self.policy.config))
+            batch = self.preprocessor(self.model_input(obs))
             action = self.postprocessor(self.policy.select_action(batch))
         else:
             action = self.postprocessor(self.policy.select_action({}))

@@ -1,0 +1,81 @@
+"""``evla-bench run`` scores a LeRobot checkpoint folder (any ``PreTrainedPolicy`` saved with its
+processors) beside the recipes: a tiny E-VLA checkpoint, one short episode."""
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("timm")
+pytest.importorskip("lerobot")
+
+from evla_sim.bench.presets import Condition, Preset
+from evla_sim.bench.run_sweep import run_sweep
+from evla_sim.policies import load_recipe
+
+SMALL = {"width": 86, "height": 64, "max_episode_steps": 3}
+ONE = Preset("one", "one condition", (Condition("200 lux", 200.0),))
+TINY = {
+    "image_height": 24, "image_width": 32, "vit_dim": 32, "vit_depth": 2, "vit_heads": 2, "patch_size": 8,
+    "chunk_size": 4, "n_action_steps": 4, "head_hidden_dim": 32, "device": "cpu",
+}  # fmt: skip
+
+
+def save_tiny_checkpoint(folder, fusion):
+    from evla_sim.policies.evla import EvlaConfig, EvlaPolicy
+    from evla_sim.policies.evla.processor_evla import make_evla_pre_post_processors, save_evla_checkpoint
+
+    config = EvlaConfig(fusion=fusion, **TINY)
+    torch.manual_seed(0)
+    save_evla_checkpoint(folder, EvlaPolicy(config), *make_evla_pre_post_processors(config, None))
+    return config
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_a_checkpoint_folder_is_scored_beside_a_recipe(tmp_path):
+    config = save_tiny_checkpoint(tmp_path / "ckpt", "adapter")
+    folder = str(tmp_path / "ckpt")
+    recipe = load_recipe(folder)
+    assert recipe.kind == "checkpoint" and recipe.event_frame == config.event_frame_spec
+    result = run_sweep(
+        ONE,
+        [folder, "scripted_expert"],
+        tmp_path / "run",
+        tasks=["EVLA/PickPlace-v0"],
+        configs=[0],
+        env_kwargs=SMALL,
+        executor="inprocess",
+        progress=False,
+    )
+    assert result["failed"] == 0 and result["episodes"] == 2
+    rows = [r for r in result["records"] if r["job"]["policy"] == folder]
+    assert len(rows) == 1 and rows[0]["steps"] == 3 and rows[0]["event_frame"] is not None
+    assert result["policies"][folder]["kind"] == "checkpoint"
+
+
+def test_a_folder_that_is_no_checkpoint_is_named(tmp_path):
+    with pytest.raises(ValueError, match="no LeRobot policy checkpoint"):
+        load_recipe(str(tmp_path))
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_a_stock_lerobot_checkpoint_is_scored_too(tmp_path):
+    """ACT (no event input) through the generic adapter: APS frame, state and instruction."""
+    from evla_sim.policies.lerobot_checkpoint import LeRobotRolloutPolicy
+    from tests.lerobot_helpers import tiny_act_checkpoint
+
+    tiny_act_checkpoint(tmp_path / "act")
+    folder = str(tmp_path / "act")
+    assert load_recipe(folder).event_frame is None
+    result = run_sweep(
+        ONE, [folder], tmp_path / "run", tasks=["EVLA/PickPlace-v0"], configs=[0], env_kwargs=SMALL,
+        executor="inprocess", progress=False,
+    )  # fmt: skip
+    assert result["failed"] == 0 and result["records"][0]["steps"] == 3
+    import gymnasium as gym
+
+    from evla_sim.policies import make_policy
+
+    env = gym.make("EVLA/PickPlace-v0", width=86, height=64)
+    try:
+        assert isinstance(make_policy(load_recipe(folder), env), LeRobotRolloutPolicy)
+    finally:
+        env.close()
