@@ -52,6 +52,15 @@ class ResultsFile:
             write_atomic(self.path, raw[: raw.rfind(b"\n") + 1])
         return records
 
+    def drop_failed(self) -> int:
+        """Remove the ``"failed"`` records (atomically), so that a resumed sweep runs those jobs
+        again; returns how many were removed."""
+        records = self.load(repair=True)
+        kept = [r for r in records.values() if r["status"] == "ok"]
+        if len(kept) < len(records):
+            write_atomic(self.path, "".join(json.dumps(r) + "\n" for r in kept).encode())
+        return len(records) - len(kept)
+
     def append(self, record: dict) -> None:
         with open(self.path, "a") as f:
             f.write(json.dumps(record) + "\n")

@@ -47,7 +47,7 @@ from pathlib import Path
 
 from evla_sim.bench import study
 from evla_sim.bench.pipeline_processes import Child, PipelineError, child_env, run_children
-from evla_sim.records import write_atomic
+from evla_sim.records import ResultsFile, write_atomic
 
 DATA_VERSION = 2
 """Bumped when the sim, the sensor or the scripted expert change what a recording holds
@@ -396,9 +396,14 @@ class Pipeline:
             inputs = self.evaluation_inputs(plan)
             previous = (read_stamp(folder / STAMP) or {}).get("seconds", 0.0) if status == "partial" else 0.0
             write_stamp(folder / STAMP, "evaluate", plan.name, inputs, False, previous)
-            self.say(f"evaluating {plan.name} ({'resumed' if status == 'partial' else 'new'})")
+            retried = ResultsFile(folder / "results.jsonl").drop_failed() if status == "partial" else 0
+            self.say(
+                f"evaluating {plan.name} ("
+                + ("new" if status != "partial" else f"resumed, retrying {retried} failed episode(s)")
+                + ")"
+            )
             start = time.perf_counter()
-            run_sweep(
+            result = run_sweep(
                 self.preset(plan),
                 list(plan.policies),
                 folder,
@@ -410,7 +415,15 @@ class Pipeline:
                 resume=status == "partial",
                 progress=self.progress,
             )
-            write_stamp(folder / STAMP, "evaluate", plan.name, inputs, True, previous + time.perf_counter() - start)
+            seconds = previous + time.perf_counter() - start
+            if result["failed"]:  # a failed episode would count as 0 in the tables: not done
+                write_stamp(folder / STAMP, "evaluate", plan.name, inputs, False, seconds)
+                raise PipelineError(
+                    f"evaluation {plan.name}: {result['failed']} of {result['episodes']} episodes failed "
+                    f"(their errors are in {folder / 'results.jsonl'}); it stays partial, and the next "
+                    "evla-bench pipeline retries them"
+                )
+            write_stamp(folder / STAMP, "evaluate", plan.name, inputs, True, seconds)
             ran.append(plan.name)
         return ran
 

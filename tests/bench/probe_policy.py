@@ -56,3 +56,11 @@ class HoldStill:
 
 def make_still(env, event_frame):
     return HoldStill()
+
+
+def make_flaky(env, event_frame, fail_if: str):
+    """The scripted expert, or a RuntimeError while the file ``fail_if`` exists (an episode that
+    fails for a reason outside the policy, such as a worker that cannot load it)."""
+    if Path(fail_if).exists():
+        raise RuntimeError(f"flaky policy: {fail_if} exists")
+    return for_env(env)

@@ -105,6 +105,36 @@ def test_the_pipeline_names_unknown_stages_and_names(tmp_path):
         pipeline.train()
 
 
+def test_a_sweep_with_failed_episodes_stays_partial_and_its_resume_retries_them(tmp_path):
+    """A failed episode would count as 0 in the tables, so the evaluation is not stamped done,
+    the pipeline says so, and the next run retries exactly the failed episodes."""
+    from evla_sim.bench import study
+    from evla_sim.records import ResultsFile
+
+    flag = tmp_path / "fail"
+    flag.touch()
+    (tmp_path / "policies").mkdir()
+    recipe = {
+        "name": "flaky", "kind": "entry_point", "description": "fails while a file exists", "event_frame": None,
+        "checkpoint": None, "entry_point": "tests.bench.probe_policy:make_flaky", "options": {"fail_if": str(flag)},
+    }  # fmt: skip
+    (tmp_path / "policies" / "flaky.json").write_text(json.dumps(recipe))
+    plan = study.EvaluationPlan("flaky_eval", "smoke", ("flaky",), seeds=(0,), lux=(200.0,), configs=(0, 1))
+    pipeline = Pipeline(tmp_path, study.Study((), (), (plan,)), progress=False)
+    pipeline._use_recipes_here()
+    with pytest.raises(PipelineError, match="flaky_eval: 2 of 2 episodes failed .* stays partial"):
+        pipeline.evaluate(workers=1)
+    assert pipeline.evaluation_status(plan) == "partial"
+    results = ResultsFile(tmp_path / "benchmarks" / "results" / "flaky_eval" / "results.jsonl")
+    assert [r["status"] for r in results.load().values()] == ["failed", "failed"]
+
+    flag.unlink()
+    assert pipeline.evaluate(workers=1) == ["flaky_eval"]
+    assert pipeline.evaluation_status(plan) == "done"
+    records = results.load()
+    assert len(records) == 2 and all(r["status"] == "ok" and r["is_success"] for r in records.values())
+
+
 def test_the_paper_study_names_known_presets_variants_and_policies(tmp_path):
     from evla_sim.bench import study
 
