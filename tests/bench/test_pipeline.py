@@ -51,7 +51,14 @@ def test_the_pipeline_resumes_after_a_kill_skips_what_is_done_and_reruns_what_ch
     with pytest.raises(PipelineError, match="another evla-bench pipeline"), locked(layout):
         pass  # the orphaned recorder still holds the lock
     assert _kill_children_of(root) >= 1
-    time.sleep(1.0)
+    deadline = time.monotonic() + 60
+    while True:  # the killed recorder's processes let go of the lock (slower on a loaded machine)
+        try:
+            with locked(layout):
+                break
+        except PipelineError:
+            assert time.monotonic() < deadline, "the killed recorder never released the lock"
+            time.sleep(0.5)
     pipeline = Pipeline(root, TINY_STUDY, progress=False)
     assert pipeline.dataset_status(TINY_STUDY.datasets[0]) == "partial"
 
