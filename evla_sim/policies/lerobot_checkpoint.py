@@ -62,9 +62,7 @@ def load_lerobot_checkpoint(directory: str | Path, device: str | None = None):
 
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class
-    from lerobot.processor import PolicyProcessorPipeline
-    from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
-    from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
+    from lerobot.utils.constants import POLICY_PREPROCESSOR_DEFAULT_NAME
 
     directory = Path(directory).expanduser()
     raw = checkpoint_config(directory)
@@ -80,10 +78,20 @@ def load_lerobot_checkpoint(directory: str | Path, device: str | None = None):
     pre_file = directory / f"{POLICY_PREPROCESSOR_DEFAULT_NAME}.json"
     if not pre_file.is_file():
         raise ValueError(f"{str(directory)!r} has no {pre_file.name}: save the processors with the policy")
+    return (policy, *load_processors(directory, policy.config.device))
+
+
+def load_processors(directory: Path, device: str):
+    """(preprocessor, postprocessor) saved in a checkpoint folder, the preprocessor moving
+    inputs to ``device`` (where the policy now runs, not where it was trained)."""
+    from lerobot.processor import PolicyProcessorPipeline
+    from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
+    from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
+
     pre = PolicyProcessorPipeline.from_pretrained(
         directory,
-        config_filename=pre_file.name,
-        overrides={"device_processor": {"device": policy.config.device}},
+        config_filename=f"{POLICY_PREPROCESSOR_DEFAULT_NAME}.json",
+        overrides={"device_processor": {"device": device}},
     )
     post = PolicyProcessorPipeline.from_pretrained(
         directory,
@@ -91,7 +99,7 @@ def load_lerobot_checkpoint(directory: str | Path, device: str | None = None):
         to_transition=policy_action_to_transition,
         to_output=transition_to_policy_action,
     )
-    return policy, pre, post
+    return pre, post
 
 
 class LeRobotRolloutPolicy:

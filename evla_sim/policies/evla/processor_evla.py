@@ -27,8 +27,6 @@ import cv2
 import numpy as np
 import torch
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
-from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
-from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
 
 from evla_sim.policies.evla.configuration_evla import (
     EVENT_FRAME_KEY,
@@ -138,15 +136,6 @@ def load_evla_checkpoint(directory: str | Path, device: str | None = None):
     if device is not None:  # e.g. a checkpoint trained on CUDA, scored on a CPU-only machine
         policy.config.device = device
         policy.to(device)
-    # the pre-processor moves inputs to where the policy now is, not to where it was trained
-    overrides = {"device_processor": {"device": policy.config.device}}
-    pre = PolicyProcessorPipeline.from_pretrained(
-        directory, config_filename=f"{POLICY_PREPROCESSOR_DEFAULT_NAME}.json", overrides=overrides
-    )
-    post = PolicyProcessorPipeline.from_pretrained(
-        directory,
-        config_filename=f"{POLICY_POSTPROCESSOR_DEFAULT_NAME}.json",
-        to_transition=policy_action_to_transition,
-        to_output=transition_to_policy_action,
-    )
-    return policy, pre, post
+    from evla_sim.policies.lerobot_checkpoint import load_processors
+
+    return (policy, *load_processors(directory, policy.config.device))
