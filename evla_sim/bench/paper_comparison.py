@@ -130,7 +130,10 @@ def compare_evaluation(name: str, results: dict, where: str) -> dict:
         "lux": list(paper["lux"]),
         "rows": rows,
         "results": where,
-        "commit": results["context"].get("commit"),
+        "commit": results["context"].get("git_commit"),
+        "episodes": results.get("episodes"),
+        "episodes_planned": results.get("episodes_planned"),
+        "partial": bool(results.get("partial", False)),
     }
 
 
@@ -151,7 +154,7 @@ def to_markdown(comparison: dict) -> str:
         "",
         (
             "Each sim cell: success % of its episodes (the fixed configurations x seeds of the run), its 95 % Wilson "
-            "interval, and the mean partial credit (pick 50 % + place 50 %). Paper cells: success % of 20 "
+            "interval, the mean partial credit (pick 50 % + place 50 %) and the number of episodes n. Paper cells: success % of 20 "
             "real trials. `< 50 %` gives where each curve first falls below 50 % success, linear in lux "
             "between the two bracketing levels."
         ),
@@ -165,6 +168,12 @@ def to_markdown(comparison: dict) -> str:
             f"results: `{table['results']}` (commit {table['commit']})",
             "",
         ]
+        if table.get("partial"):
+            blocks[-1:-1] = [
+                f"**Partial:** {table['episodes']} of the {table['episodes_planned']} planned episodes so far "
+                "(the resumable sweep continues with the next `evla-bench pipeline`); a cell's n says how many it holds.",
+                "",
+            ]
         blocks.append("| method | | " + " | ".join(f"{lx:g} lux" for lx in lux) + " | < 50 % |")
         blocks.append("|---|---|" + "---|" * (len(lux) + 1))
         for row in table["rows"]:
@@ -178,7 +187,7 @@ def to_markdown(comparison: dict) -> str:
                 sim_cells.append(
                     "-"
                     if c is None
-                    else f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}-{c['ci95_pct'][1]:.0f}] ({c['partial_pct']:.0f})"
+                    else f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}-{c['ci95_pct'][1]:.0f}] ({c['partial_pct']:.0f}) n={c['n']}"
                 )
             blocks.append(f"| {row['row']} | sim | {' | '.join(sim_cells)} | {row['sim_below_half']['note']} |")
     return "\n".join(blocks) + "\n"

@@ -435,10 +435,26 @@ class Pipeline:
         return plan_jobs(self.preset(plan), plan.policies, configs=configs, seeds=plan.seeds)
 
     def tables(self) -> list[Path]:
-        """``benchmarks/results/paper_comparison.md`` and ``.json`` from the results there."""
+        """``benchmarks/results/paper_comparison.md`` and ``.json`` from the results there,
+        after writing the report of each unfinished sweep's episodes so far (its results.json
+        then says ``"partial": true``, and the comparison marks the table partial)."""
         from evla_sim.bench import paper_comparison
+        from evla_sim.bench.run_sweep import report_so_far
 
-        return paper_comparison.write(self.layout.root / "benchmarks" / "results")
+        written = []
+        for plan in self.study.evaluations:
+            folder = self.layout.results(plan.name)
+            if self.evaluation_status(plan) == "partial" and (folder / "results.jsonl").is_file():
+                report_so_far(
+                    self.preset(plan),
+                    list(plan.policies),
+                    folder,
+                    configs=None if plan.configs is None else list(plan.configs),
+                    seeds=plan.seeds,
+                    env_kwargs={"max_episode_steps": plan.max_episode_steps},
+                )
+                written.append(folder / "results.json")
+        return written + paper_comparison.write(self.layout.root / "benchmarks" / "results")
 
     def run(self, stages=STAGES, only: list[str] | None = None, jobs: int = 2, workers: int | None = None) -> None:
         """The ``stages`` in order; ``only`` restricts each stage to the named datasets,

@@ -43,12 +43,7 @@ def run_sweep(
         from evla_sim.viz.rerun_io import import_rerun
 
         import_rerun()  # a missing viz extra is one clear error here, not a failure per episode
-    notes = [
-        f"{name} reads no event frame: the {len(preset.variants)} variants of preset {preset.name!r} "
-        f"({', '.join(v.label for v in preset.variants)}) give it the same input"
-        for name, r in recipes.items()
-        if r.event_frame is None and len(preset.variants) > 1
-    ]
+    notes = variant_notes(preset, recipes)
     jobs = plan_jobs(preset, policies, tasks, configs, seeds, random_spawns, env_kwargs)
     out_dir = Path(out_dir)
     results = ResultsFile(out_dir / "results.jsonl")
@@ -86,9 +81,40 @@ def run_sweep(
     execute(todo, executor, on_result, workers=workers, address=address, retries=retries, runner=runner)
     bar.close()
     wall = time.perf_counter() - start
-    records = [done[j.key] for j in jobs]
+    run = {
+        "executor": executor,
+        "workers": workers,
+        "episodes_this_invocation": len(todo),
+        "wall_s_this_invocation": wall,
+        "episodes_per_hour": 3600 * len(todo) / wall if todo and wall > 0 else None,
+    }
+    return write_report(out_dir, preset, recipes, notes, jobs, done, run)
+
+
+def variant_notes(preset: Preset, recipes: dict) -> list[str]:
+    """A note per policy that reads no event frame in a preset whose variants change only the
+    event frame: its rows under every variant are the same input."""
+    return [
+        f"{name} reads no event frame: the {len(preset.variants)} variants of preset {preset.name!r} "
+        f"({', '.join(v.label for v in preset.variants)}) give it the same input"
+        for name, r in recipes.items()
+        if r.event_frame is None and len(preset.variants) > 1
+    ]
+
+
+def write_report(
+    out_dir: Path, preset: Preset, recipes: dict, notes: list[str], jobs: list, done: dict, run: dict
+) -> dict:
+    """Write results.json, results.csv, table.txt and heatmap.png of the ``done`` records
+    (by job key) of the sweep ``jobs`` into ``out_dir``; returns the results.json summary.
+    When some jobs have no record yet, ``partial`` says how many ran, and the tables hold
+    only the episodes that did."""
+    records = [done[j.key] for j in jobs if j.key in done]
     summary = report.cells(records, [j.to_dict() for j in jobs])
+    partial = len(records) < len(jobs)
     title = f"evla-sim {preset.name}: {preset.description}"
+    if partial:
+        title += f" (partial: {len(records)} of {len(jobs)} episodes)"
     result = {
         "benchmark": "run",
         "preset": preset.name,
@@ -103,12 +129,10 @@ def run_sweep(
             for name, r in recipes.items()
         },
         "notes": notes,
-        "executor": executor,
-        "workers": workers,
+        **run,
         "episodes": len(records),
-        "episodes_this_invocation": len(todo),
-        "wall_s_this_invocation": wall,
-        "episodes_per_hour": 3600 * len(todo) / wall if todo and wall > 0 else None,
+        "episodes_planned": len(jobs),
+        "partial": partial,
         "failed": sum(r["status"] == "failed" for r in records),
         "context": run_context(),
         "tables": summary,
@@ -116,6 +140,42 @@ def run_sweep(
     }
     write_atomic(out_dir / "results.json", json.dumps(result, indent=1).encode())
     write_atomic(out_dir / "results.csv", report.to_csv(summary).encode())
-    write_atomic(out_dir / "table.txt", (report.format_tables(summary) + "\n").encode())
+    table = report.format_tables(summary)
+    if partial:
+        table = f"partial: {len(records)} of {len(jobs)} planned episodes so far\n\n" + table
+    write_atomic(out_dir / "table.txt", (table + "\n").encode())
     write_atomic(out_dir / "heatmap.png", report.heatmap_png(summary, title))
     return result
+
+
+def report_so_far(
+    preset: Preset,
+    policies: list[str],
+    out_dir: Path,
+    *,
+    tasks=None,
+    configs=None,
+    seeds=(0,),
+    random_spawns: int = 0,
+    env_kwargs: dict | None = None,
+) -> dict:
+    """Write the report (:func:`write_report`) of the episodes an unfinished sweep in
+    ``out_dir`` has saved, running none; the arguments are the sweep's, as for :func:`run_sweep`.
+
+    Raises:
+        ValueError: ``out_dir`` holds no results.jsonl, or results of another sweep.
+    """
+    from evla_sim.policies import load_recipe
+
+    recipes = {name: load_recipe(name) for name in policies}
+    jobs = plan_jobs(preset, policies, tasks, configs, seeds, random_spawns, env_kwargs)
+    results = ResultsFile(Path(out_dir) / "results.jsonl")
+    if not results.path.is_file():
+        raise ValueError(f"{results.path} does not exist: no episode of this sweep has run")
+    done = results.load(repair=False)
+    unknown = set(done) - {j.key for j in jobs}
+    if unknown:
+        raise ValueError(f"{results.path} holds {len(unknown)} job(s) not in this sweep, e.g. {min(unknown)!r}")
+    return write_report(
+        Path(out_dir), preset, recipes, variant_notes(preset, recipes), jobs, done, {"episodes_this_invocation": 0}
+    )

@@ -142,6 +142,46 @@ def test_a_sweep_with_failed_episodes_stays_partial_and_its_resume_retries_them(
     assert len(records) == 2 and all(r["status"] == "ok" and r["is_success"] for r in records.values())
 
 
+def test_the_tables_stage_reports_an_unfinished_sweep_as_partial(tmp_path):
+    """An interrupted sweep's episodes so far reach its results.json (marked partial, the
+    remaining episodes not invented) and the sim-vs-paper tables (marked partial); the stamp
+    stays partial, so the next evaluate finishes the sweep."""
+    from evla_sim.bench import study
+    from evla_sim.records import ResultsFile
+
+    (tmp_path / "policies").mkdir()
+    recipe = {
+        "name": "still", "kind": "entry_point", "description": "holds the arm", "event_frame": None,
+        "checkpoint": None, "entry_point": "tests.bench.probe_policy:make_still", "options": {},
+    }  # fmt: skip
+    (tmp_path / "policies" / "still.json").write_text(json.dumps(recipe))
+    plan = study.EvaluationPlan(
+        "lowlight", "smoke", ("still",), seeds=(0,), lux=(200.0,), configs=(0, 1), max_episode_steps=3
+    )
+    pipeline = Pipeline(tmp_path, study.Study((), (), (plan,)), progress=False)
+    pipeline._use_recipes_here()
+    assert pipeline.evaluate(workers=1) == ["lowlight"]
+    folder = tmp_path / "benchmarks" / "results" / "lowlight"
+    lines = (folder / "results.jsonl").read_text().splitlines()
+    (folder / "results.jsonl").write_text(lines[0] + "\n")  # as if killed after one episode
+    stamp = read_stamp(folder / STAMP)
+    write_stamp(folder / STAMP, "evaluate", "lowlight", stamp["inputs"], False, 1.0)
+    assert pipeline.evaluation_status(plan) == "partial"
+
+    written = pipeline.tables()
+    assert folder / "results.json" in written
+    results = json.loads((folder / "results.json").read_text())
+    assert results["partial"] and results["episodes"] == 1 and results["episodes_planned"] == 2
+    assert [r["key"] for r in results["records"]] == [json.loads(lines[0])["key"]]
+    assert (folder / "table.txt").read_text().startswith("partial: 1 of 2 planned episodes")
+    markdown = (tmp_path / "benchmarks" / "results" / "paper_comparison.md").read_text()
+    assert "**Partial:** 1 of the 2 planned episodes" in markdown
+    assert pipeline.evaluation_status(plan) == "partial"
+    assert pipeline.evaluate(workers=1) == ["lowlight"]  # the resume runs only the missing episode
+    assert len(ResultsFile(folder / "results.jsonl").load()) == 2
+    assert not json.loads((folder / "results.json").read_text())["partial"]
+
+
 def test_the_paper_study_names_known_presets_variants_and_policies(tmp_path):
     from evla_sim.bench import study
 
