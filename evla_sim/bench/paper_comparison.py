@@ -170,8 +170,11 @@ def to_markdown(comparison: dict) -> str:
         ]
         if table.get("partial"):
             blocks[-1:-1] = [
-                f"**Partial:** {table['episodes']} of the {table['episodes_planned']} planned episodes so far "
-                "(the resumable sweep continues with the next `evla-bench pipeline`); a cell's n says how many it holds.",
+                (
+                    f"**Partial:** {table['episodes']} of the {table['episodes_planned']} planned episodes so far "
+                    "(the resumable sweep continues with the next `evla-bench pipeline`); a cell's n says how many "
+                    "it holds."
+                ),
                 "",
             ]
         blocks.append("| method | | " + " | ".join(f"{lx:g} lux" for lx in lux) + " | < 50 % |")

@@ -407,9 +407,7 @@ class Pipeline:
                 self.preset(plan),
                 list(plan.policies),
                 folder,
-                configs=None if plan.configs is None else list(plan.configs),
-                seeds=plan.seeds,
-                env_kwargs={"max_episode_steps": plan.max_episode_steps},
+                **sweep_arguments(plan),
                 executor="pool",
                 workers=workers,
                 resume=status == "partial",
@@ -431,8 +429,7 @@ class Pipeline:
         """The sweep's episodes, as ``evla-bench run`` plans them."""
         from evla_sim.bench.sweep import plan_jobs
 
-        configs = None if plan.configs is None else list(plan.configs)
-        return plan_jobs(self.preset(plan), plan.policies, configs=configs, seeds=plan.seeds)
+        return plan_jobs(self.preset(plan), list(plan.policies), **sweep_arguments(plan))
 
     def tables(self) -> list[Path]:
         """``benchmarks/results/paper_comparison.md`` and ``.json`` from the results there,
@@ -445,14 +442,7 @@ class Pipeline:
         for plan in self.study.evaluations:
             folder = self.layout.results(plan.name)
             if self.evaluation_status(plan) == "partial" and (folder / "results.jsonl").is_file():
-                report_so_far(
-                    self.preset(plan),
-                    list(plan.policies),
-                    folder,
-                    configs=None if plan.configs is None else list(plan.configs),
-                    seeds=plan.seeds,
-                    env_kwargs={"max_episode_steps": plan.max_episode_steps},
-                )
+                report_so_far(self.preset(plan), list(plan.policies), folder, **sweep_arguments(plan))
                 written.append(folder / "results.json")
         return written + paper_comparison.write(self.layout.root / "benchmarks" / "results")
 
@@ -544,6 +534,16 @@ class Pipeline:
             write_atomic(L.checkpoint(plan.name) / STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
 
         return Child(f"train {plan.name}", argv, L.logs / f"train-{plan.name}.log", child_env(threads), finish)
+
+
+def sweep_arguments(plan: study.EvaluationPlan) -> dict:
+    """The evaluation's configurations, seeds and episode cut, as keyword arguments of
+    :func:`~evla_sim.bench.run_sweep.run_sweep` and :func:`~evla_sim.bench.run_sweep.report_so_far`."""
+    return {
+        "configs": None if plan.configs is None else list(plan.configs),
+        "seeds": plan.seeds,
+        "env_kwargs": {"max_episode_steps": plan.max_episode_steps},
+    }
 
 
 def write_recipe(layout: Layout, plan: study.PolicyPlan) -> Path:

@@ -60,10 +60,7 @@ def run_sweep(
             raise ValueError(f"{plan_path} describes a different sweep than this command; use another --out")
     write_atomic(plan_path, json.dumps(plan, indent=1).encode())
 
-    done = results.load(repair=True)
-    unknown = set(done) - {j.key for j in jobs}
-    if unknown:
-        raise ValueError(f"{results.path} holds {len(unknown)} job(s) not in this sweep, e.g. {min(unknown)!r}")
+    done = saved_records(results, jobs, repair=True)
     todo = execution_order([j for j in jobs if j.key not in done])
     bar = tqdm(total=len(jobs), initial=len(done), desc=f"{preset.name} episodes", unit="ep", disable=not progress)
     start = time.perf_counter()
@@ -89,6 +86,19 @@ def run_sweep(
         "episodes_per_hour": 3600 * len(todo) / wall if todo and wall > 0 else None,
     }
     return write_report(out_dir, preset, recipes, notes, jobs, done, run)
+
+
+def saved_records(results: ResultsFile, jobs: list, repair: bool) -> dict[str, dict]:
+    """The records ``results`` holds, by job key (``repair``: as :meth:`ResultsFile.load`).
+
+    Raises:
+        ValueError: it holds a job that is not one of ``jobs`` (another sweep's results).
+    """
+    done = results.load(repair=repair)
+    unknown = set(done) - {j.key for j in jobs}
+    if unknown:
+        raise ValueError(f"{results.path} holds {len(unknown)} job(s) not in this sweep, e.g. {min(unknown)!r}")
+    return done
 
 
 def variant_notes(preset: Preset, recipes: dict) -> list[str]:
@@ -172,10 +182,7 @@ def report_so_far(
     results = ResultsFile(Path(out_dir) / "results.jsonl")
     if not results.path.is_file():
         raise ValueError(f"{results.path} does not exist: no episode of this sweep has run")
-    done = results.load(repair=False)
-    unknown = set(done) - {j.key for j in jobs}
-    if unknown:
-        raise ValueError(f"{results.path} holds {len(unknown)} job(s) not in this sweep, e.g. {min(unknown)!r}")
+    done = saved_records(results, jobs, repair=False)
     return write_report(
         Path(out_dir), preset, recipes, variant_notes(preset, recipes), jobs, done, {"episodes_this_invocation": 0}
     )
