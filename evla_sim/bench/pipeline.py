@@ -403,16 +403,22 @@ class Pipeline:
                 + ")"
             )
             start = time.perf_counter()
-            result = run_sweep(
-                self.preset(plan),
-                list(plan.policies),
-                folder,
-                **sweep_arguments(plan),
-                executor="pool",
-                workers=workers,
-                resume=status == "partial",
-                progress=self.progress,
-            )
+            try:
+                result = run_sweep(
+                    self.preset(plan),
+                    list(plan.policies),
+                    folder,
+                    **sweep_arguments(plan),
+                    executor="pool",
+                    workers=workers,
+                    resume=status == "partial",
+                    progress=self.progress,
+                )
+            except BaseException:  # Ctrl-C or an error: the stamp keeps the time this run spent
+                write_stamp(
+                    folder / STAMP, "evaluate", plan.name, inputs, False, previous + time.perf_counter() - start
+                )
+                raise
             seconds = previous + time.perf_counter() - start
             if result["failed"]:  # a failed episode would count as 0 in the tables: not done
                 write_stamp(folder / STAMP, "evaluate", plan.name, inputs, False, seconds)

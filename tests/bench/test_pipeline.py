@@ -182,6 +182,28 @@ def test_the_tables_stage_reports_an_unfinished_sweep_as_partial(tmp_path):
     assert not json.loads((folder / "results.json").read_text())["partial"]
 
 
+def test_an_interrupted_sweep_keeps_its_time_in_the_partial_stamp(tmp_path, monkeypatch):
+    """Ctrl-C during a sweep leaves the stamp partial with the seconds that run spent, so the
+    stage time the pipeline reports adds up over the runs that finish a sweep."""
+    from evla_sim.bench import run_sweep, study
+
+    def interrupted(*args, **kwargs):
+        time.sleep(0.2)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(run_sweep, "run_sweep", interrupted)
+    plan = study.EvaluationPlan("lowlight", "smoke", ("scripted_expert",), seeds=(0,), lux=(200.0,), configs=(0,))
+    pipeline = Pipeline(tmp_path, study.Study((), (), (plan,)), progress=False)
+    folder = tmp_path / "benchmarks" / "results" / "lowlight"
+    for run in (1, 2):
+        with pytest.raises(KeyboardInterrupt):
+            pipeline.evaluate(workers=1)
+        stamp = read_stamp(folder / STAMP)
+        assert not stamp["complete"] and stamp["seconds"] >= 0.2 * run
+        (folder / "results.jsonl").touch()  # as if an episode had been saved: the next run resumes
+        assert pipeline.evaluation_status(plan) == "partial"
+
+
 def test_the_paper_study_names_known_presets_variants_and_policies(tmp_path):
     from evla_sim.bench import study
 
