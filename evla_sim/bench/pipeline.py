@@ -403,18 +403,22 @@ class Pipeline:
                 + ")"
             )
             start = time.perf_counter()
-            result = run_sweep(
-                self.preset(plan),
-                list(plan.policies),
-                folder,
-                configs=None if plan.configs is None else list(plan.configs),
-                seeds=plan.seeds,
-                env_kwargs={"max_episode_steps": plan.max_episode_steps},
-                executor="pool",
-                workers=workers,
-                resume=status == "partial",
-                progress=self.progress,
-            )
+            try:
+                result = run_sweep(
+                    self.preset(plan),
+                    list(plan.policies),
+                    folder,
+                    **sweep_arguments(plan),
+                    executor="pool",
+                    workers=workers,
+                    resume=status == "partial",
+                    progress=self.progress,
+                )
+            except BaseException:  # Ctrl-C or an error: the stamp keeps the time this run spent
+                write_stamp(
+                    folder / STAMP, "evaluate", plan.name, inputs, False, previous + time.perf_counter() - start
+                )
+                raise
             seconds = previous + time.perf_counter() - start
             if result["failed"]:  # a failed episode would count as 0 in the tables: not done
                 write_stamp(folder / STAMP, "evaluate", plan.name, inputs, False, seconds)
@@ -431,14 +435,22 @@ class Pipeline:
         """The sweep's episodes, as ``evla-bench run`` plans them."""
         from evla_sim.bench.sweep import plan_jobs
 
-        configs = None if plan.configs is None else list(plan.configs)
-        return plan_jobs(self.preset(plan), plan.policies, configs=configs, seeds=plan.seeds)
+        return plan_jobs(self.preset(plan), list(plan.policies), **sweep_arguments(plan))
 
     def tables(self) -> list[Path]:
-        """``benchmarks/results/paper_comparison.md`` and ``.json`` from the results there."""
+        """``benchmarks/results/paper_comparison.md`` and ``.json`` from the results there,
+        after writing the report of each unfinished sweep's episodes so far (its results.json
+        then says ``"partial": true``, and the comparison marks the table partial)."""
         from evla_sim.bench import paper_comparison
+        from evla_sim.bench.run_sweep import report_so_far
 
-        return paper_comparison.write(self.layout.root / "benchmarks" / "results")
+        written = []
+        for plan in self.study.evaluations:
+            folder = self.layout.results(plan.name)
+            if self.evaluation_status(plan) == "partial" and (folder / "results.jsonl").is_file():
+                report_so_far(self.preset(plan), list(plan.policies), folder, **sweep_arguments(plan))
+                written.append(folder / "results.json")
+        return written + paper_comparison.write(self.layout.root / "benchmarks" / "results")
 
     def run(self, stages=STAGES, only: list[str] | None = None, jobs: int = 2, workers: int | None = None) -> None:
         """The ``stages`` in order; ``only`` restricts each stage to the named datasets,
@@ -528,6 +540,16 @@ class Pipeline:
             write_atomic(L.checkpoint(plan.name) / STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
 
         return Child(f"train {plan.name}", argv, L.logs / f"train-{plan.name}.log", child_env(threads), finish)
+
+
+def sweep_arguments(plan: study.EvaluationPlan) -> dict:
+    """The evaluation's configurations, seeds and episode cut, as keyword arguments of
+    :func:`~evla_sim.bench.run_sweep.run_sweep` and :func:`~evla_sim.bench.run_sweep.report_so_far`."""
+    return {
+        "configs": None if plan.configs is None else list(plan.configs),
+        "seeds": plan.seeds,
+        "env_kwargs": {"max_episode_steps": plan.max_episode_steps},
+    }
 
 
 def write_recipe(layout: Layout, plan: study.PolicyPlan) -> Path:
