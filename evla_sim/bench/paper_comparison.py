@@ -169,7 +169,7 @@ def to_markdown(comparison: dict) -> str:
             "",
         ]
         if table.get("partial"):
-            blocks[-1:-1] = [
+            blocks += [
                 (
                     f"**Partial:** {table['episodes']} of the {table['episodes_planned']} planned episodes so far "
                     "(the resumable sweep continues with the next `evla-bench pipeline`); a cell's n says how many "
