@@ -1,6 +1,6 @@
 """The sim's tables beside the paper's: success rates of "E-VLA: Event-Augmented
 Vision-Language-Action Model for Dark and Blurred Scenes" (Pick-Place, 20 trials per cell:
-Tab. 1, Tab. 2, Tab. 4, Tab. S1 and the augmentation ablation) next to what
+Tab. 1, Tab. 2, Tab. 4, Tab. S1, Tab. S4 and the augmentation ablation) next to what
 ``benchmarks/results/<evaluation>/results.json`` measured, with 95 % Wilson intervals of the
 sim's success rate, its partial credit, and the illuminance at which each method falls below
 50 % success (linear between the two levels that bracket it).
@@ -58,7 +58,20 @@ PAPER: dict[str, dict] = {
             "adapter / 20 ms window": ("20 ms", (100, 85, 85, 80, 75, 70)),
         },
     },
+    "representations": {
+        "title": "Tab. S4: event representations (one adapter trained per representation)",
+        "lux": (75, 40, 35, 30, 25, 20),
+        "rows": {
+            "adapter_voxel_grid": ("Voxel grid", (90, 80, 85, 80, 60, 35)),
+            "adapter_time_surface": ("Time surface", (95, 85, 80, 80, 75, 80)),
+            "adapter_polarity_sum": ("Accu. Sum", (90, 85, 80, 80, 75, 65)),
+            "adapter": ("Accu. Count", (100, 100, 95, 90, 90, 90)),
+        },
+        "rows_from": {"adapter": "lowlight"},
+    },
 }
+"""Per evaluation: its title, lux levels and rows ``{sim row: (paper label, paper success % per
+level or None)}``; ``rows_from`` names rows scored by another evaluation's sweep."""
 
 
 def measured_cells(results: dict) -> dict[str, dict[float, dict]]:
@@ -106,11 +119,12 @@ def _fmt(v) -> str:
     return "-" if v is None else f"{v:g}"
 
 
-def compare_evaluation(name: str, results: dict, where: str) -> dict:
+def compare_evaluation(name: str, results: dict, where: str, borrowed: dict | None = None) -> dict:
     """One evaluation of PAPER (``name``) against a sweep's ``results`` (its results.json),
-    found at ``where`` (a path, for the report)."""
+    found at ``where`` (a path, for the report); ``borrowed`` adds rows measured by other sweeps
+    (:func:`measured_cells` of them, by row)."""
     paper = PAPER[name]
-    cells = measured_cells(results)
+    cells = {**measured_cells(results), **(borrowed or {})}
     rows = []
     for row, (paper_label, paper_values) in paper["rows"].items():
         sim = cells.get(row, {})
@@ -141,10 +155,17 @@ def compare(results_dir: Path) -> dict:
     """The comparison of every evaluation in PAPER whose results.json exists in
     ``results_dir/<evaluation>/``."""
     out = {}
-    for name in PAPER:
+    for name, paper in PAPER.items():
         path = Path(results_dir) / name / "results.json"
-        if path.is_file():
-            out[name] = compare_evaluation(name, json.loads(path.read_text()), f"benchmarks/results/{name}/")
+        if not path.is_file():
+            continue
+        borrowed, where = {}, f"benchmarks/results/{name}/"
+        for row, source in paper.get("rows_from", {}).items():
+            source_path = Path(results_dir) / source / "results.json"
+            if source_path.is_file():
+                borrowed[row] = measured_cells(json.loads(source_path.read_text())).get(row, {})
+                where += f"; row {row} from benchmarks/results/{source}/"
+        out[name] = compare_evaluation(name, json.loads(path.read_text()), where, borrowed)
     return out
 
 

@@ -1,5 +1,5 @@
 """The paper study as data: the datasets to record, the policies to train on them and the
-sweeps that score them (the sim's versions of Tab. 1, Tab. 2, Tab. 4 and Tab. S1 of "E-VLA:
+sweeps that score them (the sim's versions of Tab. 1, Tab. 2, Tab. 4, Tab. S1 and Tab. S4 of "E-VLA:
 Event-Augmented Vision-Language-Action Model for Dark and Blurred Scenes").
 
 :mod:`evla_sim.bench.pipeline` runs it (``evla-bench pipeline``). Every stage's output is keyed
@@ -117,6 +117,21 @@ POLICIES: tuple[PolicyPlan, ...] = (
     ),
     PolicyPlan("overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", REPLAN),
     PolicyPlan("adapter_200lux", (BRIGHT,), "adapter", f"E-VLA event adapter, trained on {_BRIGHT_TEXT}", REPLAN),
+) + tuple(
+    # Tab. S4: one adapter per event representation (``adapter`` reads the paper's count frame),
+    # each on the same data and schedule. The RGGB demosaic applies to the accumulation frames only.
+    PolicyPlan(
+        f"adapter_{name}",
+        _MIXED,
+        "adapter",
+        f"E-VLA event adapter reading the {text} event frame (paper Tab. S4), trained on {_MIX_TEXT}",
+        {**REPLAN, "event_frame": {"representation": name, "demosaic": name == "polarity_sum"}},
+    )
+    for name, text in (
+        ("polarity_sum", "polarity-sum accumulation"),
+        ("time_surface", "time-surface"),
+        ("voxel_grid", "3-bin voxel-grid"),
+    )
 )
 
 EVALUATIONS: tuple[EvaluationPlan, ...] = (
@@ -130,6 +145,12 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
     # Tab. 4 retrained one adapter per window; here the 2000-event adapter reads each window.
     EvaluationPlan(
         "windows", "windows", ("adapter",), variants=("2000 events", "500 events", "4000 events", "20 ms window")
+    ),
+    # Tab. S4 as the paper ran it: one adapter trained per representation, each reading its own
+    # (the ``representations`` preset instead changes the frame a single policy reads). The count
+    # row is ``adapter``, already scored at these levels by ``lowlight``.
+    EvaluationPlan(
+        "representations", "lowlight", ("adapter_polarity_sum", "adapter_time_surface", "adapter_voxel_grid")
     ),
 )
 

@@ -237,6 +237,25 @@ def test_measured_cells_count_failed_episodes_as_unsuccessful():
     assert cells[20.0]["ci95_pct"][0] < 33.4 < cells[20.0]["ci95_pct"][1] and cells[75.0]["success_pct"] == 100
 
 
+def test_the_representations_table_takes_the_count_row_from_the_lowlight_sweep(tmp_path):
+    def results(policy, wins):
+        job = {"policy": policy, "variant": {"label": ""}, "condition": {"lux": 20.0}}
+        records = [{"job": job, "is_success": i < wins, "status": "ok", "score": 1.0} for i in range(4)]
+        return {"records": records, "context": {"git_commit": "abc"}, "episodes": 4}
+
+    for folder, policy, wins in (("lowlight", "adapter", 3), ("representations", "adapter_voxel_grid", 1)):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "results.json").write_text(json.dumps(results(policy, wins)))
+    table = paper_comparison.compare(tmp_path)["representations"]
+    rows = {row["row"]: row for row in table["rows"]}
+    assert rows["adapter"]["sim"]["20"]["successes"] == 3 and rows["adapter_voxel_grid"]["sim"]["20"]["successes"] == 1
+    assert (
+        rows["adapter_time_surface"]["sim"] == {}
+        and "row adapter from benchmarks/results/lowlight/" in table["results"]
+    )
+    assert "| adapter | sim | - | - | - | - | - | 75 [30-95] (100) n=4 |" in paper_comparison.to_markdown({"r": table})
+
+
 def test_children_start_after_the_children_they_wait_for_and_are_skipped_when_those_fail(tmp_path):
     from evla_sim.bench.pipeline import Child, run_children
 
