@@ -122,6 +122,8 @@ def _table1(args: argparse.Namespace) -> int:
     except (ValueError, ImportError) as err:  # ImportError: names the extra to install
         print(f"evla-bench: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return _interrupted(out)
     print(format_tables(result["tables"]))
     print()
     print(table1.paper_table(result, out))
@@ -134,6 +136,16 @@ def _table1(args: argparse.Namespace) -> int:
     print(f"heatmap: {out / 'heatmap.png'}")
     print(f"results: {out}/ (results.json, results.jsonl, results.csv, table.txt)")
     return 0 if result["failed"] == 0 else 1
+
+
+def _interrupted(out: Path) -> int:
+    """Ctrl-C during a sweep: say where its finished episodes are; exit status 130 (SIGINT)."""
+    print(
+        f"\nevla-bench: interrupted; the finished episodes are saved in {out}/results.jsonl "
+        "(rerun with --resume to go on)",
+        file=sys.stderr,
+    )
+    return 130
 
 
 def _parse_configs(text: str) -> list[int]:
@@ -161,6 +173,7 @@ def _run(args: argparse.Namespace) -> int:
     from evla_sim.bench.report import format_tables
     from evla_sim.bench.run_sweep import run_sweep
 
+    out = Path(args.out or f"evla-runs/{args.preset}")
     try:
         preset = get_preset(args.preset)
         if args.lux is not None:
@@ -171,7 +184,6 @@ def _run(args: argparse.Namespace) -> int:
             for k, v in (("width", args.width), ("height", args.height), ("max_episode_steps", args.max_episode_steps))
             if v is not None
         }
-        out = Path(args.out or f"evla-runs/{args.preset}")
         result = run_sweep(
             preset,
             args.policy,
@@ -193,6 +205,8 @@ def _run(args: argparse.Namespace) -> int:
     except (ValueError, ImportError) as err:  # ImportError: names the extra to install
         print(f"evla-bench: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return _interrupted(out)
     print(format_tables(result["tables"]))
     for note in result["notes"]:
         print(f"note: {note}")
@@ -225,6 +239,13 @@ def _pipeline(args: argparse.Namespace) -> int:
     except (ValueError, ImportError, PipelineError) as err:
         print(f"evla-bench: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(
+            "\nevla-bench pipeline: interrupted; finished episodes, checkpoints and stage times are saved "
+            "(the same command resumes)",
+            file=sys.stderr,
+        )
+        return 130
     return 0
 
 

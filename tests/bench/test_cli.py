@@ -1,8 +1,10 @@
 """evla-bench: arguments are validated with clear errors; statistics helpers are right."""
 
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -117,3 +119,21 @@ def test_table1_refuses_a_level_outside_tab1():
     out = run_cli("table1", "--lux", "50", "--no-progress")
     assert out.returncode == 2
     assert "no condition at 50 lux; its levels: 75, 40, 35, 30, 25, 20" in out.stderr
+
+
+def test_ctrl_c_stops_a_sweep_with_a_message_and_keeps_its_episodes(tmp_path):
+    out = tmp_path / "sweep"
+    args = ["run", "--preset", "smoke", "--policy", "scripted_expert", "--configs", "0,1,2,3,4", "--width", "86"]
+    args += ["--height", "64", "--workers", "1", "--out", str(out), "--no-progress"]
+    child = subprocess.Popen(
+        [sys.executable, "-m", "evla_sim.bench.cli", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    results, deadline = out / "results.jsonl", time.monotonic() + 300
+    while not (results.is_file() and results.read_text().strip()) and time.monotonic() < deadline:
+        time.sleep(0.2)  # until the first episode is saved
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=120)
+    assert child.returncode == 130 and "Traceback" not in err, err
+    assert f"interrupted; the finished episodes are saved in {out}/results.jsonl" in err
+    saved = [json.loads(line) for line in results.read_text().splitlines()]
+    assert 1 <= len(saved) < 10 and all(r["status"] == "ok" for r in saved)
