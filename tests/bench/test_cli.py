@@ -125,9 +125,19 @@ def test_ctrl_c_stops_a_sweep_with_a_message_and_keeps_its_episodes(tmp_path):
     out = tmp_path / "sweep"
     args = ["run", "--preset", "smoke", "--policy", "scripted_expert", "--configs", "0,1,2,3,4", "--width", "86"]
     args += ["--height", "64", "--workers", "1", "--out", str(out), "--no-progress"]
-    child = subprocess.Popen(
-        [sys.executable, "-m", "evla_sim.bench.cli", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    # A shell's background job (nohup ... &, as CI may run) ignores SIGINT, and a child inherits
+    # that; a handler here instead resets to the default in the child, which Python turns into
+    # KeyboardInterrupt.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        child = subprocess.Popen(
+            [sys.executable, "-m", "evla_sim.bench.cli", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    finally:
+        signal.signal(signal.SIGINT, previous)
     results, deadline = out / "results.jsonl", time.monotonic() + 300
     while not (results.is_file() and results.read_text().strip()) and time.monotonic() < deadline:
         time.sleep(0.2)  # until the first episode is saved
