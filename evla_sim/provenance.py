@@ -26,15 +26,22 @@ PACKAGES = (
 )
 
 
-def git_commit() -> str | None:
-    """The commit of the source checkout evla_sim was imported from (None outside git)."""
-    here = Path(__file__).resolve().parent
+# Results are what a run writes, not what it runs: a sweep resumed over its own committed
+# benchmarks/results/ folder is still the commit's code, so those changes do not mark it dirty.
+OUTPUT_PATHSPEC = ":(top,exclude)benchmarks/results"
+
+
+def git_commit(path: str | Path | None = None) -> str | None:
+    """The commit of the git checkout holding ``path`` (default: the one evla_sim was imported
+    from), with ``-dirty`` appended when tracked files other than ``benchmarks/results/`` differ
+    from it; None outside git."""
+    here = Path(path).resolve() if path is not None else Path(__file__).resolve().parent
     try:
         out = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5, check=False
         )
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ":(top)", OUTPUT_PATHSPEC],
             cwd=here,
             capture_output=True,
             text=True,

@@ -1,5 +1,8 @@
 """The run context names the machine a result came from, the GPU included."""
 
+import shutil
+import subprocess
+
 import pytest
 
 from evla_sim import provenance
@@ -18,3 +21,36 @@ def test_no_gpu_is_none(monkeypatch):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     context = provenance.run_context()
     assert context["gpu"] is None and context["cpu_count"] >= 1 and context["packages"]["numpy"]
+
+
+def _git(repo, *args):
+    subprocess.run(["git", *args], cwd=repo, check=True, capture_output=True)
+
+
+def test_a_changed_result_leaves_the_commit_clean_and_changed_code_marks_it_dirty(tmp_path):
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+    repo = tmp_path / "checkout"
+    (repo / "evla_sim").mkdir(parents=True)
+    (repo / "benchmarks" / "results" / "lowlight").mkdir(parents=True)
+    code = repo / "evla_sim" / "module.py"
+    result = repo / "benchmarks" / "results" / "lowlight" / "results.jsonl"
+    code.write_text("x = 1\n")
+    result.write_text("{}\n")
+    _git(repo, "init", "-q")
+    _git(repo, "add", ".")
+    _git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    head = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    assert provenance.git_commit(repo / "evla_sim") == head
+
+    result.write_text("{}\n{}\n")  # a resumed sweep appends to its committed results
+    assert provenance.git_commit(repo / "evla_sim") == head
+
+    code.write_text("x = 2\n")  # the code that ran is not the commit's
+    assert provenance.git_commit(repo / "evla_sim") == head + "-dirty"
+
+
+def test_outside_git_there_is_no_commit(tmp_path):
+    assert provenance.git_commit(tmp_path) is None

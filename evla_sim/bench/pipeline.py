@@ -413,6 +413,7 @@ class Pipeline:
                     workers=workers,
                     resume=status == "partial",
                     progress=self.progress,
+                    label=plan.name,
                 )
             except BaseException:  # Ctrl-C or an error: the stamp keeps the time this run spent
                 write_stamp(

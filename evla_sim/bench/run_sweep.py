@@ -34,8 +34,13 @@ def run_sweep(
     progress: bool = True,
     rerun_dir: str | None = None,
     rerun_failed_only: bool = False,
+    label: str | None = None,
 ) -> dict:
-    """Run (or finish) a sweep into ``out_dir``; returns the summary written to results.json."""
+    """Run (or finish) a sweep into ``out_dir``; returns the summary written to results.json.
+
+    ``label`` names the progress bar (default: the preset's name); the pipeline passes its
+    evaluation's name, since two of its evaluations can share one preset.
+    """
     from evla_sim.policies import load_recipe
 
     recipes = {name: load_recipe(name) for name in policies}  # unknown names fail before any work
@@ -62,7 +67,9 @@ def run_sweep(
 
     done = saved_records(results, jobs, repair=True)
     todo = execution_order([j for j in jobs if j.key not in done])
-    bar = tqdm(total=len(jobs), initial=len(done), desc=f"{preset.name} episodes", unit="ep", disable=not progress)
+    bar = tqdm(
+        total=len(jobs), initial=len(done), desc=f"{label or preset.name} episodes", unit="ep", disable=not progress
+    )
     start = time.perf_counter()
 
     def on_result(record: dict) -> None:
