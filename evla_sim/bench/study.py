@@ -90,11 +90,15 @@ _MIXED = (BRIGHT, MIX)
 REPLAN = {"n_action_steps": 20}
 """Every study policy predicts 40-step chunks and executes the first 20 (0.67 s at 30 Hz)
 before predicting the next: more closed-loop than the paper's synchronous whole chunks."""
+CNN = {"encoder": "cnn"}
+"""The policies of the main comparison use the CNN encoder family (a compact GroupNorm ResNet):
+on the same 92 demonstrations and 4000 steps it was competent in closed loop where the ViT was not
+(image only at 200 lux, see ``benchmarks/results/competence``)."""
 _MIX_TEXT = "308 scripted-expert Pick-Place demonstrations at 200, 100, 75 and 40 lux (the paper's mix)"
 _BRIGHT_TEXT = "92 scripted-expert Pick-Place demonstrations at 200 lux only (the paper's Tab. 2 models)"
 
 POLICIES: tuple[PolicyPlan, ...] = (
-    PolicyPlan("image_only", _MIXED, "image", f"E-VLA image-only baseline, trained on {_MIX_TEXT}", REPLAN),
+    PolicyPlan("image_only", _MIXED, "image", f"E-VLA image-only baseline, trained on {_MIX_TEXT}", {**REPLAN, **CNN}),
     PolicyPlan(
         "image_augment",
         _MIXED,
@@ -110,13 +114,25 @@ POLICIES: tuple[PolicyPlan, ...] = (
         f"RetinexNet row), trained on {_MIX_TEXT}",
         {**REPLAN, "enhance": "retinex"},
     ),
-    PolicyPlan("overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", REPLAN),
-    PolicyPlan("adapter", _MIXED, "adapter", f"E-VLA hierarchical event adapter, trained on {_MIX_TEXT}", REPLAN),
     PolicyPlan(
-        "image_only_200lux", (BRIGHT,), "image", f"E-VLA image-only baseline, trained on {_BRIGHT_TEXT}", REPLAN
+        "overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", {**REPLAN, **CNN}
     ),
-    PolicyPlan("overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", REPLAN),
-    PolicyPlan("adapter_200lux", (BRIGHT,), "adapter", f"E-VLA event adapter, trained on {_BRIGHT_TEXT}", REPLAN),
+    PolicyPlan(
+        "adapter", _MIXED, "adapter", f"E-VLA hierarchical event adapter, trained on {_MIX_TEXT}", {**REPLAN, **CNN}
+    ),
+    PolicyPlan(
+        "image_only_200lux",
+        (BRIGHT,),
+        "image",
+        f"E-VLA image-only baseline, trained on {_BRIGHT_TEXT}",
+        {**REPLAN, **CNN},
+    ),
+    PolicyPlan(
+        "overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", {**REPLAN, **CNN}
+    ),
+    PolicyPlan(
+        "adapter_200lux", (BRIGHT,), "adapter", f"E-VLA event adapter, trained on {_BRIGHT_TEXT}", {**REPLAN, **CNN}
+    ),
 ) + tuple(
     # Tab. S4: one adapter per event representation (``adapter`` reads the paper's count frame),
     # each on the same data and schedule. The RGGB demosaic applies to the accumulation frames only.

@@ -20,6 +20,9 @@ manifest hash):
   chunk size), frame and episode counts per dataset, and the statistics of state and action
   (the datasets' own, pooled by frame count when there are several);
 * ``<image key>.npy``: (N, 3, H, W) uint8, one per ``config.image_keys``;
+* ``observation.images.wrist_dark.npy`` (``DARK_IMAGE_KEY``), adapter fusion with
+  ``image_dropout > 0`` only: (N, 3, H, W) uint8, each frame's dark twin for image dropout (see
+  "Dark frames" below); the manifest's ``dark_frames`` says how each dataset's were made;
 * ``state.npy`` (N, 6) float32, ``action.npy`` (N, chunk, 6) float32 (LeRobot SO100 units,
   not normalised), ``action_is_pad.npy`` (N, chunk) bool (True past the episode's end, where
   the chunk repeats the last action, as LeRobot pads), ``episode_index.npy`` (N,) int64: the
@@ -29,6 +32,19 @@ manifest hash):
 Several datasets (for example one per illuminance, recorded side by side, or sim and real
 recordings) are concatenated in the order given; each keeps its own sensor settings (colour
 filter, resolution), and its event input is rebuilt from its own raw events.
+
+Dark frames. The adapter's image dropout replaces a sample's APS frame by what the sensor
+would show of the same scene in the dark. For each frame, the full-resolution decoded APS frame
+(before resizing) is re-simulated by :func:`evla_sim.sensors.relight.relight_aps_frame` at a lux
+drawn uniformly from ``config.dark_dropout_lux`` (one generator per dataset and episode, seeded
+with :data:`DARK_FRAME_SEED`, the dataset's position and the episode index: a rebuild gives the
+same frames), from the episode's recorded lux (the journal ``meta/evla_sim/episodes.jsonl``;
+lux is per episode, not per frame) through the dataset's camera (``recording.json``'s
+``sensor``: colour filter, APS settings, device seed), then passed through the same
+:func:`~evla_sim.policies.evla.processor_evla.observation_to_model_input` as the lit frame. The
+cache never brightens: where the drawn lux is at or above the episode's, the dark frame is the
+lit frame itself. A dataset without a simulated sensor (a real recording) gets all-zero dark
+frames, the policy's fallback (manifest: each ``datasets`` entry's ``dark_frames``).
 
 A cache is written into a temporary folder and renamed into place, so a killed build leaves
 no half cache; a changed dataset or setting gives another key and so a new build.
@@ -49,16 +65,25 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from evla_sim.data.commit import STATE_DIR
 from evla_sim.data.event_files import EventStore
 from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, IMAGE_KEY, STATE_KEY
 from evla_sim.data.metadata import metadata_path
 from evla_sim.events.spec import EventFrameBuilder, EventFrameSpec
-from evla_sim.policies.evla.configuration_evla import EVENT_FRAME_KEY, OVERLAY_KEY, EvlaConfig
+from evla_sim.policies.evla.configuration_evla import DARK_IMAGE_KEY, EVENT_FRAME_KEY, OVERLAY_KEY, EvlaConfig
 from evla_sim.policies.evla.processor_evla import observation_to_model_input
+from evla_sim.records import ResultsFile
 from evla_sim.robot import step_time_us
+from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
+from evla_sim.sensors.relight import relight_aps_frame
 
-CACHE_FORMAT = 2
-"""Bumped when the cache layout or its contents change (old caches are then rebuilt)."""
+CACHE_FORMAT = 3
+"""Bumped when the cache layout or its contents change (old caches are then rebuilt).
+3: the adapter's dark frames (``DARK_IMAGE_KEY``)."""
+
+DARK_FRAME_SEED = 346
+"""Seeds the dark frames' lux draws and sensor noise (module docstring), with each dataset's
+position and episode index; part of the cache key."""
 
 VIDEO_BLOCK = 64
 """Frames decoded per ``decode_video_frames`` call (bounds memory on long episodes)."""
@@ -90,7 +115,16 @@ def input_settings(config: EvlaConfig) -> dict:
         "clahe_tile": config.clahe_tile,
         "retinex_sigmas": config.retinex_sigmas,
         "chunk_size": config.chunk_size,
+        "dark_frames": dark_frame_settings(config),
     }
+
+
+def dark_frame_settings(config: EvlaConfig) -> dict | None:
+    """What the dark frames depend on (None: the config's training uses none: a fusion other
+    than ``adapter``, or ``image_dropout=0``)."""
+    if config.fusion != "adapter" or config.image_dropout <= 0:
+        return None
+    return {"lux": list(config.dark_dropout_lux), "seed": DARK_FRAME_SEED}
 
 
 def read_recording(root: Path) -> dict:
@@ -120,7 +154,8 @@ def open_dataset(root: Path):
 
 @dataclass
 class TrainingCache:
-    """An opened cache: memory-mapped arrays (read-only) and its manifest."""
+    """An opened cache: memory-mapped arrays (read-only) and its manifest; ``dark``: the dark
+    frames (N, 3, H, W) uint8, or None where the config uses none."""
 
     path: Path
     manifest: dict
@@ -129,6 +164,7 @@ class TrainingCache:
     action: np.ndarray
     action_is_pad: np.ndarray
     episode_index: np.ndarray
+    dark: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
@@ -143,12 +179,12 @@ class TrainingCache:
 
     def batch(self, indices: np.ndarray) -> dict[str, torch.Tensor]:
         """The model batch (before normalisation) of the frames ``indices``: images (B, 3, H, W)
-        float32 in [0, 1], state (B, 6), action (B, chunk, 6), action_is_pad (B, chunk)."""
+        float32 in [0, 1] (the dark frames too, under ``DARK_IMAGE_KEY``, where the cache has
+        them), state (B, 6), action (B, chunk, 6), action_is_pad (B, chunk)."""
         idx = np.sort(np.asarray(indices))  # memory-map reads in order; the order is restored below
         order = np.argsort(np.argsort(np.asarray(indices), kind="stable"), kind="stable")
-        out = {
-            k: torch.from_numpy(np.ascontiguousarray(a[idx][order])).float().div_(255.0) for k, a in self.images.items()
-        }
+        frames = dict(self.images) if self.dark is None else {**self.images, DARK_IMAGE_KEY: self.dark}
+        out = {k: torch.from_numpy(np.ascontiguousarray(a[idx][order])).float().div_(255.0) for k, a in frames.items()}
         out[STATE_KEY] = torch.from_numpy(np.ascontiguousarray(self.state[idx][order]))
         out[ACTION_KEY] = torch.from_numpy(np.ascontiguousarray(self.action[idx][order]))
         out["action_is_pad"] = torch.from_numpy(np.ascontiguousarray(self.action_is_pad[idx][order]))
@@ -171,6 +207,7 @@ def open_cache(path: Path) -> TrainingCache:
         action=load("action"),
         action_is_pad=load("action_is_pad"),
         episode_index=load("episode_index"),
+        dark=load(DARK_IMAGE_KEY) if manifest.get("dark_frames") else None,
     )
 
 
@@ -276,24 +313,37 @@ def build_cache(
             k: np.lib.format.open_memmap(tmp / f"{k}.npy", mode="w+", dtype=np.uint8, shape=(n_total, 3, h, w))
             for k in keys
         }
+        dark_all, dark_settings = None, dark_frame_settings(config)
+        if dark_settings is not None:
+            dark_all = np.lib.format.open_memmap(
+                tmp / f"{DARK_IMAGE_KEY}.npy", mode="w+", dtype=np.uint8, shape=(n_total, 3, h, w)
+            )
         state_all = np.empty((n_total, 6), np.float32)
         action_all = np.empty((n_total, chunk, 6), np.float32)
         pad_all = np.empty((n_total, chunk), bool)
         episode_all = np.empty(n_total, np.int64)
         bar = tqdm(total=n_total, desc="evla-train cache", unit="frame", disable=not progress, dynamic_ncols=True)
         row0, episode0, per_dataset = 0, 0, []
-        for root, (ds, recording), table in zip(roots, opened, tables):
-            _cache_dataset(ds, recording, table, EventStore(root), config, images, action_all, pad_all, row0, bar)
+        for position, (root, (ds, recording), table) in enumerate(zip(roots, opened, tables)):
+            dark = (
+                None
+                if dark_all is None
+                else DarkFrames(dark_all, config, *dark_frame_source(root, recording), position)
+            )
+            _cache_dataset(ds, recording, table, EventStore(root), config, images, action_all, pad_all, row0, bar, dark)
             n = len(table["episode_index"])
             state_all[row0 : row0 + n] = np.asarray(table[STATE_KEY], np.float32)
             episode_all[row0 : row0 + n] = np.asarray(table["episode_index"], np.int64) + episode0
             episodes = len(np.unique(table["episode_index"]))
-            per_dataset.append({"dataset": str(root.resolve()), "frames": n, "episodes": episodes})
+            entry = {"dataset": str(root.resolve()), "frames": n, "episodes": episodes}
+            if dark is not None:
+                entry["dark_frames"] = dark.describe()
+            per_dataset.append(entry)
             row0, episode0 = row0 + n, episode0 + int(np.max(table["episode_index"], initial=-1)) + 1
         bar.close()
-        for a in images.values():
+        for a in [*images.values(), *([] if dark_all is None else [dark_all])]:
             a.flush()
-        del images
+        del images, dark_all
         np.save(tmp / "state.npy", state_all)
         np.save(tmp / "action.npy", action_all)
         np.save(tmp / "action_is_pad.npy", pad_all)
@@ -311,6 +361,7 @@ def build_cache(
             "frames": n_total,
             "episodes": sum(d["episodes"] for d in per_dataset),
             "event_frame_spec": None if spec is None else EventFrameSpec.to_dict(spec),
+            "dark_frames": None if dark_settings is None else {"key": DARK_IMAGE_KEY, **dark_settings},
             "stats": stats,
             "build_seconds": round(time.perf_counter() - t0, 3),
         }
@@ -324,10 +375,11 @@ def build_cache(
     return open_cache(final)
 
 
-def _cache_dataset(ds, recording, table, store, config, images, action_all, pad_all, row0, bar) -> None:
+def _cache_dataset(ds, recording, table, store, config, images, action_all, pad_all, row0, bar, dark=None) -> None:
     """Write one dataset's model inputs and action chunks into the cache arrays at rows
     ``row0 + i`` (``i``: the row in the dataset's ``table``), rebuilding its event input from
-    its raw events (``store``) with its own colour filter."""
+    its raw events (``store``) with its own colour filter; and, with ``dark``
+    (:class:`DarkFrames`), each frame's dark twin."""
     bayer = bool(recording["settings"]["bayer"])
     spec = config.event_frame_spec
     keys = list(config.image_keys)
@@ -337,6 +389,7 @@ def _cache_dataset(ds, recording, table, store, config, images, action_all, pad_
         aps = _episode_frames(ds, int(episode), len(rows))
         events = store.episode(int(episode)) if spec is not None else None
         builder = None
+        dark_rng = None if dark is None else dark.episode_rng(int(episode))
         if spec is not None:
             builder = EventFrameBuilder(spec, aps.shape[1], aps.shape[2], bayer)
             builder.reset()
@@ -352,7 +405,96 @@ def _cache_dataset(ds, recording, table, store, config, images, action_all, pad_
                     obs["event_frame"] = builder.frame(t_us)
             model_input = observation_to_model_input(obs, config)
             for k in keys:
-                images[k][row0 + row] = model_input[k].mul(255.0).round_().to(torch.uint8).numpy()
+                images[k][row0 + row] = _to_uint8(model_input[k])
+            if dark is not None:
+                dark.write(row0 + row, obs, int(episode), dark_rng)
             bar.update(1)
         chunks, pads = _action_chunks(np.asarray(table[ACTION_KEY][rows], np.float32), config.chunk_size)
         action_all[row0 + rows], pad_all[row0 + rows] = chunks, pads
+
+
+def _to_uint8(chw: torch.Tensor) -> np.ndarray:
+    """A model input (3, H, W) float32 ``uint8 / 255`` back to its uint8 values (lossless)."""
+    return chw.mul(255.0).round_().to(torch.uint8).numpy()
+
+
+def dark_frame_source(root: Path, recording: dict) -> tuple[Davis346Config | None, dict[int, float], str | None]:
+    """(camera, lux by episode index, why not) for relighting a dataset's frames: the simulated
+    camera of ``recording.json``'s ``sensor`` and each saved episode's lux from the journal
+    (``meta/evla_sim/episodes.jsonl``). A dataset without a simulated sensor (a real recording:
+    its ``sensor`` has no APS settings) gives (None, {}, the reason). DatasetError for a
+    malformed sensor entry."""
+    sensor = recording.get("sensor")
+    if not isinstance(sensor, dict) or "aps" not in sensor:
+        return None, {}, "no simulated sensor in recording.json (a real recording?): black frames"
+    try:
+        camera = Davis346Config(
+            **{k: v for k, v in sensor.items() if k not in ("aps", "dvs")},
+            aps=ApsConfig(**sensor["aps"]),
+            dvs=DvsConfig(**sensor.get("dvs", {})),
+        )
+    except (TypeError, ValueError) as err:
+        raise DatasetError(
+            f"dataset {str(root)!r}: recording.json's sensor {sensor!r} is not a camera: {err}"
+        ) from None
+    journal = ResultsFile(Path(root) / STATE_DIR / "episodes.jsonl").load()
+    lux = {int(r["episode_index"]): float(r["lux"]) for r in journal.values() if r["status"] == "ok" and "lux" in r}
+    return camera, lux, None
+
+
+class DarkFrames:
+    """Writes the dark frames of one dataset into the cache's ``out`` array (module docstring,
+    "Dark frames"): relit by :func:`~evla_sim.sensors.relight.relight_aps_frame` where the
+    dataset has a simulated ``camera``, all-zero (``reason``) where it has none."""
+
+    def __init__(
+        self,
+        out: np.ndarray,
+        config: EvlaConfig,
+        camera: Davis346Config | None,
+        lux_by_episode: dict[int, float],
+        reason: str | None,
+        position: int,
+    ):
+        self.out, self.config, self.camera = out, config, camera
+        self.lux_by_episode, self.reason, self.position = lux_by_episode, reason, position
+        self.low_lux, self.high_lux = config.dark_dropout_lux
+        self.drawn_lux: list[float] = []
+
+    def episode_rng(self, episode: int) -> np.random.Generator:
+        """The episode's generator (lux draws, then sensor noise, frame by frame)."""
+        return np.random.default_rng([DARK_FRAME_SEED, self.position, episode])
+
+    def source_lux(self, episode: int) -> float:
+        if episode not in self.lux_by_episode:
+            raise DatasetError(
+                f"episode {episode} has no lux in the dataset's journal (meta/evla_sim/episodes.jsonl): "
+                f"its dark frames cannot be relit"
+            )
+        return self.lux_by_episode[episode]
+
+    def write(self, row: int, obs: dict, episode: int, rng: np.random.Generator) -> None:
+        """The dark twin of ``obs`` (the frame's model observation, full-resolution ``image``)
+        at cache row ``row``."""
+        if self.camera is None:
+            self.out[row] = 0
+            return
+        lux = float(rng.uniform(self.low_lux, self.high_lux))
+        source = self.source_lux(episode)
+        image = obs["image"]
+        if lux < source:  # the cache never brightens: at or above the episode's lux the frame stays
+            image = relight_aps_frame(np.ascontiguousarray(image), source, lux, rng, self.camera)
+        self.drawn_lux.append(min(lux, source))
+        self.out[row] = _to_uint8(observation_to_model_input({**obs, "image": image}, self.config)[IMAGE_KEY])
+
+    def describe(self) -> dict:
+        """The manifest entry: how this dataset's dark frames were made."""
+        if self.camera is None:
+            return {"source": "black", "reason": self.reason}
+        drawn = np.asarray(self.drawn_lux, np.float64)
+        return {
+            "source": "relit",
+            "bayer": self.camera.bayer,
+            "episode_lux": sorted(set(self.lux_by_episode.values())),
+            "mean_lux": round(float(drawn.mean()), 3) if drawn.size else None,
+        }

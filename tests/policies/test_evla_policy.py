@@ -186,6 +186,22 @@ def test_the_patch_embeddings_and_readouts_give_their_shapes(patch_embed, poolin
     assert policy.predict_action_chunk(batch_for(policy.config)).shape == (B, 4, 6)
 
 
+def test_temporal_ensembling_averages_every_chunks_prediction_for_the_step():
+    """Coefficient 0 weighs all predictions alike: with a constant input every chunk is the same
+    c, so step t executes the mean of c[0..t] (ACT's Algorithm 2); coefficient None re-plans
+    synchronously instead (step 0 and 1 are c[0] and c[1])."""
+    config = tiny("image", n_action_steps=1, temporal_ensemble_coeff=0.0)
+    policy = make(config)
+    batch = batch_for(config, with_action=False)
+    batch = {k: v[:1] for k, v in batch.items()}
+    chunk = policy.predict_action_chunk(batch)[0]  # (4, 6)
+    got = torch.stack([policy.select_action(batch)[0] for _ in range(4)])
+    want = torch.stack([chunk[: t + 1].mean(0) for t in range(4)])
+    assert torch.allclose(got, want, atol=1e-6)
+    policy.reset()  # a new episode starts a new ensemble
+    assert torch.allclose(policy.select_action(batch)[0], chunk[0], atol=1e-6)
+
+
 def test_the_fusion_depths_are_evenly_spaced():
     assert evenly_spaced_depths(6, 3) == [2, 4, 6] and evenly_spaced_depths(12, 4) == [3, 6, 9, 12]
     assert EvlaConfig(fusion="adapter", device="cpu").fusion_depths == [1, 3, 4]  # the default depth 4
@@ -269,6 +285,8 @@ def test_a_bad_batch_is_named():
         ({"patch_size": 6, "image_width": 36}, "patch_size must be a power of two for patch_embed='conv_stem'; got 6"),
         ({"pooling": "max"}, "EvlaConfig.pooling .*'max'"),
         ({"token_dim": 0}, "EvlaConfig.token_dim must be a positive integer; got 0"),
+        ({"n_action_steps": 1, "temporal_ensemble_coeff": "0.01"}, "temporal_ensemble_coeff .*'0.01'"),
+        ({"temporal_ensemble_coeff": 0.01}, "temporal_ensemble_coeff=0.01 needs n_action_steps=1"),
     ],
 )
 def test_a_bad_config_names_the_field(changes, message):
@@ -445,8 +463,14 @@ def test_a_checkpoint_drives_the_env(tmp_path):
         shorter = make_evla_policy(env, config.event_frame_spec, checkpoint=str(tmp_path), n_action_steps=1)
         run_episode(env, shorter, seed=0, options={"config": 0}, max_steps=2)
         assert shorter.queued_actions == 0  # a new chunk at every step
-        with pytest.raises(ValueError, match="only 'device' and 'n_action_steps'"):
+        with pytest.raises(ValueError, match="only 'device', 'n_action_steps', 'temporal_ensemble_coeff'"):
             make_evla_policy(env, config.event_frame_spec, checkpoint=str(tmp_path), vit_dim=8)
+        with pytest.raises(ValueError, match="temporal_ensemble_coeff=0.01 needs n_action_steps=1"):
+            make_evla_policy(env, config.event_frame_spec, checkpoint=str(tmp_path), temporal_ensemble_coeff=0.01)
+        ensembled = make_evla_policy(
+            env, config.event_frame_spec, checkpoint=str(tmp_path), n_action_steps=1, temporal_ensemble_coeff=0.01
+        )
+        assert run_episode(env, ensembled, seed=0, options={"config": 0}, max_steps=3).steps == 3
         for bad in (0, 5, 2.0, True):
             with pytest.raises(ValueError, match=rf"n_action_steps must be an integer in 1 \.\.\. 4.*{bad!r}"):
                 make_evla_policy(env, config.event_frame_spec, checkpoint=str(tmp_path), n_action_steps=bad)

@@ -31,7 +31,8 @@ from evla_sim.robot import MOTOR_NAMES
 
 FUSIONS = ("image", "overlay", "adapter", "events")
 PATCH_EMBEDS = ("conv_stem", "linear")
-POOLINGS = ("flatten", "mean")
+POOLINGS = ("flatten", "mean", "spatial_softmax")
+ENCODERS = ("vit", "cnn")
 ENHANCEMENTS = (None, "gamma", "clahe", "retinex")
 TRAIN_STAGES = ("joint", "events")
 
@@ -43,6 +44,9 @@ TRAIN_STAGES = ("joint", "events")
 IMAGE_KEY = "observation.images.wrist"
 EVENT_FRAME_KEY = "observation.images.wrist_events"
 OVERLAY_KEY = "observation.images.wrist_overlay"
+DARK_IMAGE_KEY = "observation.images.wrist_dark"
+"""Training only, optional: the APS frame relit to low light (the training cache's), which the
+adapter's image dropout puts in place of the frame; never a model input of its own."""
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"
 
@@ -85,12 +89,27 @@ class EvlaConfig(PreTrainedConfig):
         n_action_steps: actions executed from each chunk before re-planning; equal to
             ``chunk_size`` by default: synchronous chunks, a new one only when the queue is empty
             (the paper's synchronous inference, Sec. 3.2).
+        temporal_ensemble_coeff: None (default) or ACT's temporal ensembling (Zhao et al.,
+            "Learning Fine-Grained Bimanual Manipulation with Low-Cost Hardware", RSS 2023,
+            Algorithm 2; LeRobot's ``ACTTemporalEnsembler``): a chunk is predicted at every
+            step and the executed action is the average of every chunk's prediction for this
+            step, weighted exp(-coeff * i) with i = 0 the oldest (ACT's 0.01 favours older
+            predictions). Needs ``n_action_steps=1``.
         image_height, image_width: the model's input size in pixels; frames (346x260 from the
             DAVIS346) are resized to it by :func:`~evla_sim.policies.evla.processor_evla.observation_to_model_input`.
         normalization_mapping: images IDENTITY (already in [0, 1]), state and action MEAN_STD from
             the dataset statistics (LeRobot's ``NormalizerProcessorStep``).
 
-    Encoder (a ``timm.models.vision_transformer.VisionTransformer``, no class token, mean-pooled):
+    Encoder family:
+        encoder: ``"vit"`` (a ``timm.models.vision_transformer.VisionTransformer``, the fields
+            ``vit_*``, ``patch_size``, ``patch_embed`` below) or ``"cnn"`` (a compact ResNet with
+            GroupNorm, :mod:`~evla_sim.policies.evla.cnn_encoder`).
+        cnn_channels: CNN only: the width of each stage (the stem has the first's); every stage
+            but the last halves the resolution, so image height and width must be multiples of
+            2 ** len(cnn_channels). Widths must be multiples of 8 (GroupNorm's groups).
+        cnn_blocks: CNN only: residual blocks per stage.
+
+    ViT encoder (no class token):
         vit_dim, vit_depth, vit_heads, patch_size, mlp_ratio: the default 128/4/4/16/4 (0.91 M
             encoder parameters with the convolutional stem) on 128x96 input (8x6 = 48 tokens)
             trains at ~0.21 s per batch-32 step on two CPU cores; ViT-tiny's 192/6/3 costs ~2.5x
@@ -103,7 +122,8 @@ class EvlaConfig(PreTrainedConfig):
             is the one patch embedding P(.) the adapter shares between image and events.
         pooling: how the encoder's tokens reach the action head: ``"flatten"`` (default): each
             token is projected to ``token_dim`` channels and the tokens are concatenated in
-            grid order, so the head sees where things are; ``"mean"``: timm's mean pooling.
+            grid order, so the head sees where things are; ``"mean"``: timm's mean pooling;
+            ``"spatial_softmax"`` (CNN only): ``token_dim`` keypoints, each an expected (x, y).
         token_dim: channels per token in the flattened readout.
         pretrained_vision_weights: a local timm ViT state dict (``.safetensors``, ``.pth`` or
             ``.bin``) loaded into the encoder at construction (absolute position embeddings
@@ -122,7 +142,14 @@ class EvlaConfig(PreTrainedConfig):
             the paper's "smaller hidden dimensions").
         fusion_hidden_dim: hidden width of each Fuse MLP (Eq. 6); None: vit_dim.
         image_dropout: adapter only: the probability, per sample and training step, that the APS
-            frame is replaced by a black frame (0.5 as in the paper's event-adapter training).
+            frame is replaced by a dark frame (0.5 as in the paper's event-adapter training): the
+            training cache's relit frame of the same scene (``dark_dropout_lux``) where the batch
+            carries one (:data:`DARK_IMAGE_KEY`), else an all-zero (black) frame.
+        dark_dropout_lux: adapter with ``image_dropout > 0`` only: [low, high] scene illuminance
+            (lux, 0 < low <= high) of the dark frames: the training cache re-simulates each APS
+            frame at a lux drawn uniformly from this range
+            (:func:`evla_sim.sensors.relight.relight_aps_frame`); the default 2-25 lux is the
+            paper's dark range, where the APS frame is mostly black-clipped.
         train_stage: adapter only: ``"joint"`` (everything trains) or ``"events"`` (the paper's
             first stage: the image encoder is frozen and only the event branch, the Fuse MLPs and
             the head train).
@@ -145,6 +172,7 @@ class EvlaConfig(PreTrainedConfig):
     n_obs_steps: int = 1
     chunk_size: int = 40
     n_action_steps: int = 40
+    temporal_ensemble_coeff: float | None = None
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -156,6 +184,10 @@ class EvlaConfig(PreTrainedConfig):
 
     image_height: int = 96
     image_width: int = 128
+
+    encoder: str = "vit"
+    cnn_channels: list[int] = field(default_factory=lambda: [16, 32, 64, 128])
+    cnn_blocks: int = 1
 
     vit_dim: int = 128
     vit_depth: int = 4
@@ -173,6 +205,7 @@ class EvlaConfig(PreTrainedConfig):
     adapter_mlp_ratio: float = 2.0
     fusion_hidden_dim: int | None = None
     image_dropout: float = 0.5
+    dark_dropout_lux: list[float] = field(default_factory=lambda: [2.0, 25.0])
     train_stage: str = "joint"
 
     augment: bool = False
@@ -215,6 +248,15 @@ class EvlaConfig(PreTrainedConfig):
             raise ValueError(
                 f"EvlaConfig.n_action_steps ({self.n_action_steps}) must be <= chunk_size ({self.chunk_size})"
             )
+        coeff = self.temporal_ensemble_coeff
+        if coeff is not None:
+            if not _is_number(coeff):
+                raise ValueError(f"EvlaConfig.temporal_ensemble_coeff must be None or a finite number; got {coeff!r}")
+            if self.n_action_steps != 1:
+                raise ValueError(
+                    f"EvlaConfig.temporal_ensemble_coeff={coeff!r} needs n_action_steps=1 (a chunk every step); "
+                    f"got n_action_steps={self.n_action_steps!r}"
+                )
         if self.patch_embed not in PATCH_EMBEDS:
             raise ValueError(f"EvlaConfig.patch_embed must be one of {PATCH_EMBEDS}; got {self.patch_embed!r}")
         if self.patch_embed == "conv_stem" and self.patch_size & (self.patch_size - 1):
@@ -225,11 +267,7 @@ class EvlaConfig(PreTrainedConfig):
             raise ValueError(f"EvlaConfig.pooling must be one of {POOLINGS}; got {self.pooling!r}")
         if self.vit_dim % self.vit_heads:
             raise ValueError(f"EvlaConfig.vit_dim ({self.vit_dim}) must be divisible by vit_heads ({self.vit_heads})")
-        for name in ("image_height", "image_width"):
-            if getattr(self, name) % self.patch_size:
-                raise ValueError(
-                    f"EvlaConfig.{name} ({getattr(self, name)}) must be a multiple of patch_size ({self.patch_size})"
-                )
+        self._check_encoder()
         for name in ("mlp_ratio", "adapter_mlp_ratio", "optimizer_lr", "clahe_clip_limit", "enhance_gamma"):
             value = getattr(self, name)
             if not _is_number(value) or value <= 0:
@@ -248,6 +286,36 @@ class EvlaConfig(PreTrainedConfig):
                 f"{self.pretrained_vision_weights!r}"
             )
 
+    def _check_encoder(self) -> None:
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"EvlaConfig.encoder must be one of {ENCODERS}; got {self.encoder!r}")
+        if self.encoder == "vit":
+            if self.pooling == "spatial_softmax":
+                raise ValueError("EvlaConfig.pooling='spatial_softmax' needs encoder='cnn'; encoder is 'vit'")
+            for name in ("image_height", "image_width"):
+                if getattr(self, name) % self.patch_size:
+                    raise ValueError(
+                        f"EvlaConfig.{name} ({getattr(self, name)}) must be a multiple of patch_size ({self.patch_size})"
+                    )
+            return
+        c = self.cnn_channels
+        if not isinstance(c, (list, tuple)) or not c or not all(_is_int(v) and v > 0 and v % 8 == 0 for v in c):
+            raise ValueError(f"EvlaConfig.cnn_channels must be a non-empty list of positive multiples of 8; got {c!r}")
+        self.cnn_channels = [int(v) for v in c]
+        if not _is_int(self.cnn_blocks) or self.cnn_blocks <= 0:
+            raise ValueError(f"EvlaConfig.cnn_blocks must be a positive integer; got {self.cnn_blocks!r}")
+        stride = 2 ** len(self.cnn_channels)
+        for name in ("image_height", "image_width"):
+            if getattr(self, name) % stride:
+                raise ValueError(
+                    f"EvlaConfig.{name} ({getattr(self, name)}) must be a multiple of 2 ** len(cnn_channels) ({stride})"
+                )
+        if self.pretrained_vision_weights is not None:
+            raise ValueError(
+                f"EvlaConfig.pretrained_vision_weights loads a timm ViT state dict; it needs encoder='vit', "
+                f"got encoder='cnn' with {self.pretrained_vision_weights!r}"
+            )
+
     def _check_fusion(self) -> None:
         if self.fusion not in FUSIONS:
             raise ValueError(f"EvlaConfig.fusion must be one of {FUSIONS}; got {self.fusion!r}")
@@ -262,6 +330,15 @@ class EvlaConfig(PreTrainedConfig):
                 raise ValueError(f"EvlaConfig.event_frame {raw!r}: {err}") from None
         if not _is_number(self.image_dropout) or not 0.0 <= self.image_dropout <= 1.0:
             raise ValueError(f"EvlaConfig.image_dropout must be in [0, 1]; got {self.image_dropout!r}")
+        lux = self.dark_dropout_lux
+        if (
+            not isinstance(lux, (list, tuple))
+            or len(lux) != 2
+            or not all(_is_number(v) and v > 0 for v in lux)
+            or lux[0] > lux[1]
+        ):
+            raise ValueError(f"EvlaConfig.dark_dropout_lux must be [low, high] lux with 0 < low <= high; got {lux!r}")
+        self.dark_dropout_lux = [float(v) for v in lux]
         if self.train_stage not in TRAIN_STAGES:
             raise ValueError(f"EvlaConfig.train_stage must be one of {TRAIN_STAGES}; got {self.train_stage!r}")
         if self.train_stage != "joint" and self.fusion != "adapter":

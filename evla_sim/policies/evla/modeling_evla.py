@@ -8,8 +8,9 @@ batch is the pre-processor's output: images (B, 3, H, W) float in [0, 1] under
 ``config.image_keys``, ``observation.state`` (B, 6) normalised, and for training ``action``
 (B, chunk_size, 6) normalised (plus optional ``action_is_pad`` (B, chunk_size) bool).
 
-The model (:class:`EvlaModel`): the encoder of :mod:`.encoder` on the fusion mode's image
-input(s) -> feature vector (B, feature_dim: the flattened token readout by default); concatenated with the normalised state -> an MLP head
+The model (:class:`EvlaModel`): the encoder (``config.encoder``: the ViT of :mod:`.encoder` or the
+CNN of :mod:`.cnn_encoder`) on the fusion mode's image input(s) -> feature vector (B,
+feature_dim: a flattened spatial readout by default); concatenated with the normalised state -> an MLP head
 -> chunk_size x 6 normalised actions; L1 loss (as ACT's, over non-padded steps).
 
 Fusion modes (``config.fusion``; paper Sec. 3.4):
@@ -20,12 +21,16 @@ Fusion modes (``config.fusion``; paper Sec. 3.4):
   events by ``EventFrameBuilder.overlay`` before the model; the model is the image-only one, so
   overlay fusion adds no parameter.
 * ``adapter``: Eq. 6, the APS frame and the event frame through :class:`.encoder.EvlaEncoder`
-  with the event branch. While training, each sample's APS frame is replaced by an all-zero
-  (black) frame with probability ``image_dropout``. Whole-sample, and the *frame* rather than
-  its tokens: a black frame is exactly what a black-clipped APS frame at very low light looks
-  like at test time, so the encoder learns to lean on the events in the very input state it
-  will meet; zeroing the tokens after the patch embedding would create a token distribution
-  (no patch bias, no position embedding) that never occurs at test time.
+  with the event branch. While training, each sample's APS frame is replaced by a dark frame
+  with probability ``image_dropout``: the batch's ``observation.images.wrist_dark``
+  (:data:`~.configuration_evla.DARK_IMAGE_KEY`) where it carries one, the training cache's
+  re-simulation of the same frame at 2-25 lux (``dark_dropout_lux``;
+  :func:`evla_sim.sensors.relight.relight_aps_frame`), else an all-zero (black) frame (an old
+  cache, LeRobot's own trainer). Whole-sample, and the *frame* rather than its tokens: the
+  relit frame is what the sensor's APS frame at very low light looks like at test time (dark,
+  noisy, mostly black-clipped, not exactly zero), so the encoder learns to lean on the events in
+  the very input state it will meet; zeroing the tokens after the patch embedding would create a
+  token distribution (no patch bias, no position embedding) that never occurs at test time.
 * ``events``: the event frame through the image-only encoder (a diagnostic).
 """
 
@@ -35,13 +40,16 @@ from collections import deque
 
 import torch
 import torch.nn.functional as F
+from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor, nn
 
 from evla_sim.policies.evla.augment import augment_images
+from evla_sim.policies.evla.cnn_encoder import CnnEncoder
 from evla_sim.policies.evla.configuration_evla import (
     ACTION_DIM,
     ACTION_KEY,
+    DARK_IMAGE_KEY,
     EVENT_FRAME_KEY,
     IMAGE_KEY,
     STATE_DIM,
@@ -49,6 +57,13 @@ from evla_sim.policies.evla.configuration_evla import (
     EvlaConfig,
 )
 from evla_sim.policies.evla.encoder import EvlaEncoder
+
+
+def build_encoder(config: EvlaConfig) -> nn.Module:
+    """The configured encoder family (``config.encoder``): :class:`.encoder.EvlaEncoder` (ViT)
+    or :class:`.cnn_encoder.CnnEncoder`, with the event branch for ``fusion="adapter"``."""
+    adapter = config.fusion == "adapter"
+    return CnnEncoder(config, adapter) if config.encoder == "cnn" else EvlaEncoder(config, adapter)
 
 
 def check_batch(batch: dict, config: EvlaConfig, with_action: bool) -> int:
@@ -80,7 +95,7 @@ class EvlaModel(nn.Module):
     def __init__(self, config: EvlaConfig):
         super().__init__()
         self.config = config
-        self.encoder = EvlaEncoder(config, adapter=config.fusion == "adapter")
+        self.encoder = build_encoder(config)
         d, h = self.encoder.feature_dim, config.head_hidden_dim
         self.head = nn.Sequential(
             nn.Linear(d + STATE_DIM, h),
@@ -92,11 +107,21 @@ class EvlaModel(nn.Module):
 
     def features(self, batch: dict[str, Tensor], drop_image: Tensor | None = None) -> Tensor:
         """The visual feature (B, encoder.feature_dim). ``drop_image``: (B,) bool, adapter only:
-        samples whose APS frame is replaced by a black frame."""
+        samples whose APS frame is replaced by their dark frame (``batch[DARK_IMAGE_KEY]``, the
+        shape of the APS input) or, where the batch has none, by a black (all-zero) frame."""
         keys = self.config.image_keys
         first = batch[keys[0]]
         if drop_image is not None and bool(drop_image.any()):
-            first = torch.where(drop_image.to(first.device)[:, None, None, None], torch.zeros_like(first), first)
+            dark = batch.get(DARK_IMAGE_KEY)
+            if dark is None:
+                dark = torch.zeros_like(first)
+            elif not isinstance(dark, Tensor) or dark.shape != first.shape:
+                got = tuple(dark.shape) if isinstance(dark, Tensor) else type(dark).__name__
+                raise ValueError(
+                    f"batch {DARK_IMAGE_KEY!r} must have the shape of {keys[0]!r}, {tuple(first.shape)}; got {got}"
+                )
+            mask = drop_image.to(first.device)[:, None, None, None]
+            first = torch.where(mask, dark.to(device=first.device, dtype=first.dtype), first)
         events = batch[EVENT_FRAME_KEY] if self.config.fusion == "adapter" else None
         return self.encoder(first, events)
 
@@ -129,8 +154,10 @@ class EvlaPolicy(PreTrainedPolicy):
         return [p for p in self.parameters() if p.requires_grad]
 
     def reset(self) -> None:
-        """Empty the action queue; call at every episode start."""
+        """Empty the action queue (and the temporal ensemble); call at every episode start."""
         self._action_queue: deque[Tensor] = deque([], maxlen=self.config.n_action_steps)
+        coeff = self.config.temporal_ensemble_coeff
+        self._ensembler = None if coeff is None else ACTTemporalEnsembler(coeff, self.config.chunk_size)
 
     @property
     def queued_actions(self) -> int:
@@ -151,16 +178,20 @@ class EvlaPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """(B, 6): the next action; a new chunk is predicted only when the queue is empty
-        (synchronous chunks), and its first ``n_action_steps`` actions are queued."""
+        (synchronous chunks), and its first ``n_action_steps`` actions are queued. With
+        ``temporal_ensemble_coeff`` set, a chunk every call and the ensembled action (ACT)."""
         self.eval()
+        if self._ensembler is not None:
+            return self._ensembler.update(self.predict_action_chunk(batch))
         if len(self._action_queue) == 0:
             actions = self.predict_action_chunk(batch)[:, : self.config.n_action_steps]
             self._action_queue.extend(actions.transpose(0, 1))
         return self._action_queue.popleft()
 
     def sample_image_dropout(self, batch_size: int) -> Tensor | None:
-        """(B,) bool: samples whose APS frame is dropped this step; None outside training, for
-        fusions other than ``adapter``, or with ``image_dropout=0``."""
+        """(B,) bool: samples whose APS frame is dropped this step (replaced by their dark frame:
+        :meth:`EvlaModel.features`); None outside training, for fusions other than ``adapter``,
+        or with ``image_dropout=0``."""
         if not self.training or self.config.fusion != "adapter" or self.config.image_dropout <= 0:
             return None
         return torch.rand(batch_size, generator=self._generator) < self.config.image_dropout
@@ -179,6 +210,7 @@ class EvlaPolicy(PreTrainedPolicy):
         drop = self.sample_image_dropout(size)
         if drop is not None:
             info["image_dropped"] = float(drop.float().mean())
+            info["dark_frames"] = float(DARK_IMAGE_KEY in batch)  # 1: relit frames, 0: black ones
         pred = self.model(batch, drop)
         target = batch[ACTION_KEY]
         err = F.l1_loss(pred, target, reduction="none")

@@ -118,6 +118,10 @@ class EvlaRolloutPolicy:
         return np.asarray(action, dtype=np.float32).reshape(-1)
 
 
+CHECKPOINT_OPTIONS = ("device", "n_action_steps", "temporal_ensemble_coeff")
+"""The recipe options that apply to a trained checkpoint: how it executes, not what it learned."""
+
+
 def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | None = None, **options):
     """A runnable EvlaPolicy for ``env`` (the recipe ``entry_point`` convention,
     ``factory(env=, event_frame=, **options)``; see :mod:`evla_sim.policies.recipes`).
@@ -129,18 +133,21 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
         checkpoint: a folder of :func:`~evla_sim.policies.evla.processor_evla.save_evla_checkpoint`;
             None builds an untrained policy (random weights, seeded by ``seed``, identity
             normalisation), for smoke tests.
-        options: with a checkpoint only ``device`` and ``n_action_steps`` (actions executed from
-            each predicted chunk before the next is predicted, 1 ... ``chunk_size``; default: the
-            checkpoint's); without, :class:`EvlaConfig` fields (e.g. a tiny size). ``fusion``
+        options: with a checkpoint only :data:`CHECKPOINT_OPTIONS`: ``device``,
+            ``n_action_steps`` (actions executed from each predicted chunk before the next is
+            predicted, 1 ... ``chunk_size``; default: the checkpoint's) and
+            ``temporal_ensemble_coeff`` (ACT's temporal ensembling, with ``n_action_steps`` 1;
+            see :class:`EvlaConfig`); without, :class:`EvlaConfig` fields (e.g. a tiny size). ``fusion``
             defaults to ``"image"`` when ``event_frame`` is None and to ``"adapter"`` otherwise;
             ``event_frame`` of the config follows ``event_frame``.
     """
     cfg = env.unwrapped.sensor_config
     if checkpoint is not None:
-        extra = sorted(set(options) - {"device", "n_action_steps"})
+        extra = sorted(set(options) - set(CHECKPOINT_OPTIONS))
         if extra:
             raise ValueError(
-                f"make_evla_policy with a checkpoint takes only 'device' and 'n_action_steps' as options; got {extra}"
+                f"make_evla_policy with a checkpoint takes only {', '.join(map(repr, CHECKPOINT_OPTIONS))} as "
+                f"options; got {extra}"
             )
         policy, pre, post = load_evla_checkpoint(checkpoint, device=options.get("device"))
         if "n_action_steps" in options:
@@ -151,7 +158,17 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
                     f"chunk_size); got {n!r}"
                 )
             policy.config.n_action_steps = n
-            policy.reset()
+        if "temporal_ensemble_coeff" in options:
+            coeff = options["temporal_ensemble_coeff"]
+            if coeff is not None and (isinstance(coeff, bool) or not isinstance(coeff, (int, float))):
+                raise ValueError(f"temporal_ensemble_coeff must be None or a number; got {coeff!r}")
+            if coeff is not None and policy.config.n_action_steps != 1:
+                raise ValueError(
+                    f"temporal_ensemble_coeff={coeff!r} needs n_action_steps=1 (a chunk every step); the policy "
+                    f"executes {policy.config.n_action_steps} (give the option n_action_steps: 1 too)"
+                )
+            policy.config.temporal_ensemble_coeff = None if coeff is None else float(coeff)
+        policy.reset()
     else:
         options = dict(options)
         options.setdefault("fusion", "image" if event_frame is None else "adapter")
