@@ -2,7 +2,8 @@
 
 Used by the sweep runner (``results.jsonl``) and the dataset recorder (its episode journal): a
 process killed at any instant leaves either the old or the new content, plus at most one torn
-last JSONL line, which :meth:`ResultsFile.load` drops.
+last JSONL line, which :meth:`ResultsFile.load` drops (and :meth:`ResultsFile.append` removes
+before it writes; a complete last line without its newline gets one there).
 """
 
 from __future__ import annotations
@@ -36,13 +37,13 @@ class ResultsFile:
             if not line.strip():
                 continue
             try:
-                record = json.loads(line)
-                key, status = record["key"], record["status"]
-            except (json.JSONDecodeError, KeyError, TypeError) as err:
+                record = _parse(line)
+            except _UNREADABLE as err:
                 if number == len(lines) and not raw.endswith(b"\n"):
                     torn = True
                     continue
                 raise ValueError(f"malformed results file {self.path}, line {number}: {err!r}") from err
+            key, status = record["key"], record["status"]
             if status not in ("ok", "failed"):
                 raise ValueError(f"malformed results file {self.path}, line {number}: status {status!r}")
             if key in records:
@@ -62,10 +63,48 @@ class ResultsFile:
         return len(records) - len(kept)
 
     def append(self, record: dict) -> None:
+        """Add one record as a line of its own (see :meth:`_end_last_line`), flushed and fsynced."""
+        self._end_last_line()
         with open(self.path, "a") as f:
             f.write(json.dumps(record) + "\n")
             f.flush()
             os.fsync(f.fileno())
+
+    def _end_last_line(self) -> None:
+        """Make the file end in a newline before a record is appended, so that two records never
+        share a line: a complete last record without its newline gets one; a torn last line (a
+        kill mid-write), which :meth:`load` drops, is removed (atomically), as ``load(repair=True)``
+        does."""
+        if not self.path.is_file() or self.path.stat().st_size == 0:
+            return
+        with open(self.path, "rb") as f:
+            f.seek(-1, os.SEEK_END)
+            if f.read(1) == b"\n":
+                return
+        raw = self.path.read_bytes()
+        start = raw.rfind(b"\n") + 1
+        try:
+            _parse(raw[start:])
+        except _UNREADABLE:
+            write_atomic(self.path, raw[:start])
+            return
+        with open(self.path, "ab") as f:
+            f.write(b"\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+
+_UNREADABLE = (ValueError, KeyError, TypeError)
+"""What :func:`_parse` raises for a line that is not a record (JSONDecodeError, a torn UTF-8
+character: ValueError)."""
+
+
+def _parse(line: bytes) -> dict:
+    """One JSONL line as a record; one of :data:`_UNREADABLE` unless it is a JSON object with a
+    ``"key"`` and a ``"status"``."""
+    record = json.loads(line)
+    _ = record["key"], record["status"]  # KeyError / TypeError where missing
+    return record
 
 
 @contextlib.contextmanager

@@ -36,3 +36,34 @@ def test_a_malformed_line_in_the_middle_is_an_error_naming_it(tmp_path):
     path.write_text('{"key": "a", "status": "ok"}\nnot json\n{"key": "b", "status": "ok"}\n')
     with pytest.raises(ValueError, match="line 2"):
         ResultsFile(path).load()
+
+
+def test_append_ends_a_complete_last_row_that_lacks_its_newline(tmp_path):
+    """A complete last row without its final newline (an editor, a copy) gets one before the next
+    row, instead of the two merging into one line ("line 2: Extra data" on the next load)."""
+    path = tmp_path / "results.jsonl"
+    path.write_text('{"key": "a", "status": "ok"}\n{"key": "b", "status": "ok"}')
+    log = ResultsFile(path)
+    log.append({"key": "c", "status": "failed"})
+    assert list(log.load()) == ["a", "b", "c"]
+    assert path.read_text().splitlines()[1:] == ['{"key": "b", "status": "ok"}', '{"key": "c", "status": "failed"}']
+
+
+def test_append_drops_a_torn_last_row_as_load_does(tmp_path):
+    """A torn last row (a kill mid-write), which load already drops, is removed before the next
+    row instead of merging with it; the complete rows before it stay."""
+    path = tmp_path / "results.jsonl"
+    path.write_text('{"key": "a", "status": "ok"}\n{"key": "b", "sta')
+    log = ResultsFile(path)
+    log.append({"key": "c", "status": "ok"})
+    assert list(log.load()) == ["a", "c"]
+    assert path.read_text() == '{"key": "a", "status": "ok"}\n{"key": "c", "status": "ok"}\n'
+
+
+def test_append_to_an_empty_or_missing_file(tmp_path):
+    path = tmp_path / "results.jsonl"
+    ResultsFile(path).append({"key": "a", "status": "ok"})
+    empty = tmp_path / "empty.jsonl"
+    empty.touch()
+    ResultsFile(empty).append({"key": "a", "status": "ok"})
+    assert path.read_text() == empty.read_text() == '{"key": "a", "status": "ok"}\n'

@@ -212,7 +212,7 @@ class Pipeline:
 
     def policy_inputs(self, plan: study.PolicyPlan) -> dict:
         return {
-            "plan": plan.to_dict(),
+            "plan": plan.training_dict(),
             "datasets": {d: _digest(dataset_inputs(self.study.dataset(d))) for d in plan.datasets},
             "train_version": TRAIN_VERSION,
             "checkpoint_every": CHECKPOINT_EVERY,
@@ -224,9 +224,7 @@ class Pipeline:
         from evla_sim.policies import load_recipe
 
         policies = {
-            name: _digest(self.policy_inputs(self.study.policy(name)))
-            if name in self._trained
-            else load_recipe(name).sha256
+            name: self._policy_identity(self.study.policy(name)) if name in self._trained else load_recipe(name).sha256
             for name in plan.policies
         }
         return {
@@ -236,6 +234,12 @@ class Pipeline:
             "eval_version": EVAL_VERSION,
             "code": code_settings(),
         }
+
+    def _policy_identity(self, plan: study.PolicyPlan) -> str:
+        """A trained policy's identity in an evaluation: its training inputs, and how its recipe
+        executes it (``execution``; left out when empty, so older stamps still match)."""
+        inputs = self.policy_inputs(plan)
+        return _digest({**inputs, "execution": plan.execution} if plan.execution else inputs)
 
     def preset(self, plan: study.EvaluationPlan):
         """The evaluation's preset, cut to its ``variants`` and ``lux`` (ValueError naming a
@@ -263,6 +267,8 @@ class Pipeline:
         L, inputs = self.layout, self.policy_inputs(plan)
         exported = read_stamp(L.checkpoint(plan.name) / STAMP)
         if status_of(exported, inputs, True) == "done" and L.recipe(plan.name).is_file():
+            if json.loads(L.recipe(plan.name).read_text()).get("options") != plan.execution:
+                write_recipe(L, plan)  # only how it executes changed: the checkpoint stands
             return "done"
         run = status_of(read_stamp(L.run(plan.name) / STAMP), inputs, L.run(plan.name).exists())
         if run == "todo" and L.checkpoint(plan.name).exists():
@@ -555,7 +561,7 @@ def sweep_arguments(plan: study.EvaluationPlan) -> dict:
 
 def write_recipe(layout: Layout, plan: study.PolicyPlan) -> Path:
     """``policies/<name>.json``: the recipe of an exported policy, reading the event frame the
-    checkpoint was trained on."""
+    checkpoint was trained on, with the plan's ``execution`` as its options."""
     training = json.loads((layout.checkpoint(plan.name) / "training.json").read_text())
     config = training["config"]
     recipe = {
@@ -570,7 +576,7 @@ def write_recipe(layout: Layout, plan: study.PolicyPlan) -> Path:
         "event_frame": config.get("event_frame") if config["fusion"] != "image" else None,
         "checkpoint": f"checkpoints/{plan.name}",
         "entry_point": "evla_sim.policies.evla.rollout_policy:make_evla_policy",
-        "options": {},
+        "options": dict(plan.execution),
     }
     path = layout.recipe(plan.name)
     write_atomic(path, (json.dumps(recipe, indent=2) + "\n").encode())

@@ -40,19 +40,30 @@ class PolicyPlan:
     """An ``evla-train`` run on ``datasets`` (names of :class:`DatasetPlan`), exported to
     ``policies/checkpoints/<name>`` with the recipe ``policies/<name>.json``.
 
-    ``config`` holds :class:`~evla_sim.policies.evla.EvlaConfig` fields beyond ``fusion``."""
+    ``config`` holds :class:`~evla_sim.policies.evla.EvlaConfig` fields beyond ``fusion``;
+    ``execution`` the recipe options that change how the trained checkpoint acts, not what it
+    learns (``n_action_steps``, ``temporal_ensemble_coeff``: see
+    :func:`~evla_sim.policies.evla.rollout_policy.make_evla_policy`); changing them rewrites the
+    recipe and re-runs the evaluations, never the training."""
 
     name: str
     datasets: tuple[str, ...]
     fusion: str
     summary: str
     config: dict = field(default_factory=dict)
+    execution: dict = field(default_factory=dict)
     steps: int = 4000
     batch_size: int = 32
     seed: int = 0
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def training_dict(self) -> dict:
+        """The fields that decide what training makes (all but ``execution``)."""
+        out = self.to_dict()
+        del out["execution"]
+        return out
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,11 @@ dataset.
 
 Builds (or reuses) the training cache (:mod:`evla_sim.train.cache`, by default under
 ``OUT/cache``), then runs the loop of :mod:`evla_sim.train.loop`. ``--resume`` continues the
-run in ``OUT`` from its newest checkpoint (the checkpoint's config is used). Bad input exits
-with code 2 and one message naming the value.
+run in ``OUT`` from its newest checkpoint (the checkpoint's config is used); without it, an
+``OUT`` that already holds checkpoints is refused before any work. Bad input exits with code 2
+and one message naming the value; a run whose loss goes non-finite (NaN, inf: e.g. too high an
+``--lr``) stops before saving a checkpoint of it and exits with code 1 and a message naming the
+step, the loss and the learning rate.
 """
 
 from __future__ import annotations
@@ -132,8 +135,13 @@ def make_config(args: argparse.Namespace, recordings: list[dict]) -> EvlaConfig:
 
 def run(args: argparse.Namespace) -> int:
     from evla_sim.train.cache import DatasetError, build_cache, dataset_roots, read_recording
-    from evla_sim.train.loop import checkpoint_dirs, train
+    from evla_sim.train.loop import DivergedError, check_new_run, checkpoint_dirs, train
 
+    if not args.resume:
+        try:
+            check_new_run(args.out)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
     try:
         recordings = [read_recording(root) for root in dataset_roots(args.dataset)]
@@ -181,6 +189,9 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as err:  # train()'s own checks: the run's schedule, the cache's inputs
         raise UsageError(str(err)) from None
+    except DivergedError as err:  # not bad input as such: the run ran, and went to NaN or inf
+        print(f"evla-train: error: {err}", file=sys.stderr)
+        return 1
     if args.export is not None:
         from evla_sim.train.export import export_policy, training_summary
 

@@ -15,7 +15,14 @@ Output folder:
   schedule); each checkpoint
   is written into a temporary folder and renamed, so a kill leaves the previous one intact;
   the newest ``keep`` are kept;
-* ``loss.csv`` (step, loss in normalised action units, seconds per step) and ``loss.png``.
+* ``loss.csv`` (step, loss in normalised action units, seconds per step) and ``loss.png``;
+  ``loss.csv`` is rewritten (atomically) just before each checkpoint, so a checkpoint never
+  exists without its loss rows; a resumed run drops the rows past its checkpoint's step.
+
+A fresh run (no ``resume``) refuses a folder that already holds checkpoints (:func:`check_new_run`):
+it would replace that run's ``loss.csv`` and, its own checkpoints having lower steps than the old
+ones, delete them. A non-finite loss, or non-finite weights at a checkpoint, stops the run with a
+:class:`DivergedError` before anything of it is saved as a checkpoint.
 """
 
 from __future__ import annotations
@@ -62,6 +69,15 @@ class TrainResult:
     lr_schedule: str = "cosine"
 
 
+class DivergedError(RuntimeError):
+    """Training went non-finite (a NaN or infinite loss, or weights at a checkpoint step) at the
+    1-based step ``step``; no checkpoint of it was saved."""
+
+    def __init__(self, message: str, step: int):
+        super().__init__(message)
+        self.step = step
+
+
 def batch_indices(step: int, n: int, batch_size: int, seed: int) -> np.ndarray:
     """The frames of training step ``step`` (0-based): epochs of ``max(1, n // batch_size)``
     batches (the last partial batch dropped), each epoch a fresh seeded permutation."""
@@ -100,6 +116,18 @@ def checkpoint_dirs(out: Path) -> list[Path]:
     if not root.is_dir():
         return []
     return sorted(p for p in root.iterdir() if p.name.isdigit() and (p / STATE_FILE).is_file())
+
+
+def check_new_run(out: str | Path) -> None:
+    """ValueError where ``out`` already holds a run's checkpoints: a fresh run there would replace
+    that run's ``loss.csv`` and delete its own checkpoints (the old ones have higher steps, and
+    only the newest are kept)."""
+    found = checkpoint_dirs(out)
+    if found:
+        raise ValueError(
+            f"the output folder {str(out)!r} already holds a run's checkpoints (newest: "
+            f"{str(found[-1])!r}); pass --resume to continue that run, or choose another --out"
+        )
 
 
 def _rng_state(policy: EvlaPolicy) -> dict:
@@ -150,6 +178,25 @@ def _write_losses(path: Path, rows: list[list]) -> None:
     os.replace(tmp, path)
 
 
+def _non_finite_parameter(policy: EvlaPolicy) -> str | None:
+    """The name of the first parameter holding a NaN or an infinity; None where all are finite."""
+    for name, param in policy.named_parameters():
+        if not bool(torch.isfinite(param).all()):
+            return name
+    return None
+
+
+def _diverged(step: int, what: str, lr: float, config: EvlaConfig, schedule: str, out: Path) -> DivergedError:
+    found = checkpoint_dirs(out)
+    newest = f"the newest stays {str(found[-1])!r}" if found else "there is none"
+    return DivergedError(
+        f"training diverged at step {step}: {what} at learning rate {lr:.3g} (base --lr "
+        f"{config.optimizer_lr:.3g}, {schedule} schedule); no checkpoint of it was saved ({newest}); "
+        f"the losses are in {str(out / 'loss.csv')!r}; try a lower --lr",
+        step,
+    )
+
+
 def plot_losses(csv_path: Path, png_path: Path) -> None:
     """The loss curve of ``loss.csv`` as a PNG (matplotlib, Agg backend; skipped with a warning
     where matplotlib is not installed: ``loss.csv`` holds the same numbers)."""
@@ -193,15 +240,22 @@ def train(
         cache: the training inputs; their image keys must be the config's.
         config: the policy config (``device``, ``seed``, ``optimizer_lr``,
             ``optimizer_weight_decay`` included); ignored on resume, where the checkpoint's is used.
-        out: the output folder (module docstring).
+        out: the output folder (module docstring); without ``resume`` it may hold no checkpoints
+            (ValueError, :func:`check_new_run`).
         resume: continue from the newest checkpoint in ``out`` (ValueError if there is none).
         stop_after: stop after this many steps of this process (tests: a simulated kill).
         lr_schedule: one of :data:`LR_SCHEDULES` (:func:`learning_rate`, over ``steps``); None:
             the checkpoint's on resume, else ``"cosine"``. It is stored in each checkpoint.
+
+    Raises:
+        DivergedError: a step's loss, or the weights at a checkpoint step, are not finite; the
+            losses up to that step are in ``loss.csv``, and no checkpoint of that step is saved.
     """
     if lr_schedule is not None and lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}; got {lr_schedule!r}")
     out = Path(out)
+    if not resume:
+        check_new_run(out)
     out.mkdir(parents=True, exist_ok=True)
     start = 0
     if resume:
@@ -239,27 +293,37 @@ def train(
     data_s = model_s = 0.0
     end = steps if stop_after is None else min(steps, start + stop_after)
     bar = tqdm(total=steps, initial=start, desc="evla-train", unit="step", disable=not progress, dynamic_ncols=True)
-    for step in range(start, end):
-        t0 = time.perf_counter()
-        batch = pre(cache.batch(batch_indices(step, n, batch_size, config.seed)))
-        for group in optimizer.param_groups:
-            group["lr"] = learning_rate(step, steps, config.optimizer_lr, lr_schedule)
-        t1 = time.perf_counter()
-        loss, _info = policy.forward(batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        value = float(loss.detach())
-        t2 = time.perf_counter()
-        data_s, model_s = data_s + t1 - t0, model_s + t2 - t1
-        losses.append(value)
-        rows.append([step + 1, f"{value:.6g}", f"{t2 - t0:.4f}"])
-        bar.set_postfix(loss=f"{value:.4f}")
-        bar.update(1)
-        if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
-            last = save_checkpoint(out, step + 1, policy, pre, post, optimizer, lr_schedule=lr_schedule)
-            _write_losses(csv_path, rows)
-    bar.close()
+    try:
+        for step in range(start, end):
+            t0 = time.perf_counter()
+            batch = pre(cache.batch(batch_indices(step, n, batch_size, config.seed)))
+            lr = learning_rate(step, steps, config.optimizer_lr, lr_schedule)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            t1 = time.perf_counter()
+            loss, _info = policy.forward(batch)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            value = float(loss.detach())
+            t2 = time.perf_counter()
+            data_s, model_s = data_s + t1 - t0, model_s + t2 - t1
+            losses.append(value)
+            rows.append([step + 1, f"{value:.6g}", f"{t2 - t0:.4f}"])
+            bar.set_postfix(loss=f"{value:.4f}")
+            bar.update(1)
+            if not math.isfinite(value):
+                _write_losses(csv_path, rows)
+                raise _diverged(step + 1, f"non-finite loss {value}", lr, config, lr_schedule, out)
+            if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
+                _write_losses(csv_path, rows)  # first: a checkpoint never exists without its loss rows
+                bad = _non_finite_parameter(policy)
+                if bad is not None:
+                    what = f"non-finite weights in {bad!r} (loss {value:.6g})"
+                    raise _diverged(step + 1, what, lr, config, lr_schedule, out)
+                last = save_checkpoint(out, step + 1, policy, pre, post, optimizer, lr_schedule=lr_schedule)
+    finally:
+        bar.close()
     _write_losses(csv_path, rows)
     plot_losses(csv_path, out / "loss.png")
     done = len(losses) or 1

@@ -28,9 +28,11 @@ EVALUATION = study.EvaluationPlan(
 TINY_STUDY = study.Study((DATASET,), (POLICY,), (EVALUATION,))
 
 
-def with_steps(steps: int) -> study.Study:
-    """The tiny study with its policy trained for ``steps`` steps."""
-    return dataclasses.replace(TINY_STUDY, policies=(dataclasses.replace(POLICY, steps=steps),))
+def with_steps(steps: int, execution: dict | None = None) -> study.Study:
+    """The tiny study with its policy trained for ``steps`` steps (and its recipe executing it
+    with the options ``execution``)."""
+    policy = dataclasses.replace(POLICY, steps=steps, execution=execution or {})
+    return dataclasses.replace(TINY_STUDY, policies=(policy,))
 
 
 if __name__ == "__main__":
