@@ -22,6 +22,8 @@ Usage::
     evla-bench sensors --quick              # shorter streams and fewer repeats (CI)
 
 Every ``--json`` result records its context (commit, package versions, CPU, MUJOCO_GL).
+``run`` checks all its arguments before any work starts (:func:`_check_run_args`): a bad value,
+recipe or checkpoint is one ``evla-bench run: error: ...`` naming the flag, exit status 2.
 ``sensors`` needs no rendering and finishes in well under a minute on two cores; ``expert``
 with the defaults (120 episodes) takes about 10-15 minutes on two cores, ``table1`` (160
 episodes) about half an hour.
@@ -152,9 +154,17 @@ def _parse_configs(text: str) -> list[int]:
     if text == "all":
         return list(range(10))
     try:
+        return _config_list(text)
+    except ValueError as err:
+        raise SystemExit(f"evla-bench: error: {err}") from None
+
+
+def _config_list(text: str) -> list[int]:
+    """``--configs`` 0,3,7 as integers; ValueError naming the flag and ``text`` otherwise."""
+    try:
         return [int(v) for v in text.split(",")]
     except ValueError:
-        raise SystemExit(f"evla-bench: error: --configs must be 'all' or comma-separated integers; got {text!r}")
+        raise ValueError(f"--configs must be 'all' or comma-separated integers; got {text!r}") from None
 
 
 def _env(args: argparse.Namespace) -> int:
@@ -168,22 +178,143 @@ def _env(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(args: argparse.Namespace) -> int:
+class _UsageError(ValueError):
+    """A bad command-line value; :func:`main` prints it argparse-style
+    (``evla-bench run: error: ...``, with the usage) and exits with status 2."""
+
+
+def _check_run_args(args: argparse.Namespace) -> None:
+    """Check every argument of ``evla-bench run`` before any work starts, in one place:
+    the numbers (:func:`_check_run_numbers`), ``--preset`` and ``--lux``, ``--width``,
+    ``--height`` and ``--configs`` on one env of each task (:func:`_check_run_envs`), and every
+    ``--policy`` (:func:`_check_run_policies`: recipe, entry point, checkpoint config, variants'
+    event frames, the policy built once).
+
+    Raises:
+        _UsageError: naming the flag, the bad value and what is allowed.
+    """
+    _check_run_numbers(args)
+    preset = _run_preset(args)
+    _check_run_envs(args, preset)
+    _check_run_policies(args, preset)
+
+
+_RUN_MINIMUMS = (
+    ("--seeds", "seeds", 0, "reset seeds must be integers >= 0"),
+    ("--random", "random", 0, "the number of random spawns per cell must be >= 0 (0: the fixed configurations)"),
+    ("--workers", "workers", 1, "the number of worker processes must be >= 1 (leave it out for one per core)"),
+    ("--retries", "retries", 0, "the number of retries of a failed episode must be >= 0"),
+)
+"""``evla-bench run``'s integer flags: (flag, attribute, smallest allowed value, what is allowed)."""
+
+
+def _check_run_numbers(args: argparse.Namespace) -> None:
+    """``--configs`` syntax, no configuration or seed given twice, the integer flags of
+    :data:`_RUN_MINIMUMS`, and ``--rerun-failed-only`` only with ``--rerun``; _UsageError otherwise."""
+    try:
+        configs = [] if args.configs == "all" else _config_list(args.configs)
+    except ValueError as err:
+        raise _UsageError(str(err)) from None
+    for flag, values, shown in (
+        ("--configs", configs, args.configs),
+        ("--seeds", args.seeds, " ".join(map(str, args.seeds))),
+    ):
+        twice = [v for i, v in enumerate(values) if v in values[:i]]
+        if twice:
+            raise _UsageError(f"{flag} {shown}: {twice[0]} is given twice; give each once")
+    for flag, attribute, minimum, allowed in _RUN_MINIMUMS:
+        value = getattr(args, attribute)
+        for v in value if isinstance(value, list) else [value]:
+            if v is not None and v < minimum:
+                raise _UsageError(f"{flag} {v}: {allowed}")
+    if args.rerun_failed_only and args.rerun is None:
+        raise _UsageError("--rerun-failed-only keeps only some of --rerun's recordings: give --rerun DIR too")
+
+
+def _run_preset(args: argparse.Namespace):
+    """The preset of ``--preset``, cut to ``--lux``; _UsageError naming the flag otherwise."""
     from evla_sim.bench.presets import get_preset
+
+    try:
+        preset = get_preset(args.preset)
+    except ValueError as err:
+        raise _UsageError(f"--preset {args.preset}: {err}") from None
+    if args.lux is None:
+        return preset
+    try:
+        return preset.with_lux(args.lux)
+    except ValueError as err:
+        raise _UsageError(f"--lux {' '.join(f'{x:g}' for x in args.lux)}: {err}") from None
+
+
+def _run_env_kwargs(args: argparse.Namespace) -> dict:
+    """The env arguments ``evla-bench run`` was given (``--width``, ``--height``, ``--max-episode-steps``)."""
+    return {
+        k: v
+        for k, v in (("width", args.width), ("height", args.height), ("max_episode_steps", args.max_episode_steps))
+        if v is not None
+    }
+
+
+def _make_run_env(args: argparse.Namespace, task: str):
+    """``task``'s env with the command's env arguments; the env's own checks judge them
+    (e.g. width and height must fit its offscreen framebuffer): _UsageError naming the flags."""
+    import gymnasium as gym
+
+    import evla_sim  # noqa: F401  (registers the ids)
+
+    try:
+        return gym.make(task, **_run_env_kwargs(args))
+    except ValueError as err:
+        given = [f"--{k} {v}" for k, v in (("width", args.width), ("height", args.height)) if v is not None]
+        flags = " ".join(given) or "the env arguments"
+        raise _UsageError(f"{flags}: {task} refuses {'them' if len(given) > 1 else 'it'}: {err}") from None
+
+
+def _check_run_envs(args: argparse.Namespace, preset) -> None:
+    """Make one env of each task (:func:`_make_run_env`: the env's own checks judge ``--width``
+    and ``--height``) and check ``--configs`` against the task's fixed configurations."""
+    configs = [] if args.configs == "all" else _config_list(args.configs)
+    for task in args.task or preset.tasks:
+        env = _make_run_env(args, task)
+        spec = getattr(env.unwrapped, "task_spec", None)  # another EVLA/ env may have none: it checks at reset
+        env.close()
+        n = None if spec is None else len(spec.fixed_configurations)
+        bad = [c for c in configs if n is not None and not 0 <= c < n]
+        if bad:
+            raise _UsageError(
+                f"--configs {args.configs}: {task} has {n} fixed configurations, 0-{n - 1} (or 'all'); "
+                f"got {', '.join(map(str, bad))}"
+            )
+
+
+def _check_run_policies(args: argparse.Namespace, preset) -> None:
+    """Load and check every ``--policy`` (:func:`evla_sim.policies.recipes.check_recipe`),
+    building each once on an env of the sweep's first task; _UsageError naming the policy and
+    its file otherwise."""
+    from evla_sim.policies.recipes import check_recipe, load_recipe
+
+    env = _make_run_env(args, (args.task or preset.tasks)[0])
+    try:
+        for name in args.policy:
+            try:
+                check_recipe(load_recipe(name), env, [v.event_frame for v in preset.variants])
+            except ValueError as err:  # the message names the file; the policy's name when that is other
+                raise _UsageError(f"--policy{'' if name in str(err) else ' ' + name}: {err}") from None
+    finally:
+        env.close()
+
+
+def _run(args: argparse.Namespace) -> int:
+    """``evla-bench run``, its arguments checked (:func:`_check_run_args`, called by :func:`main`)."""
     from evla_sim.bench.report import format_tables
     from evla_sim.bench.run_sweep import run_sweep
 
     out = Path(args.out or f"evla-runs/{args.preset}")
     try:
-        preset = get_preset(args.preset)
-        if args.lux is not None:
-            preset = preset.with_lux(args.lux)
-        configs = None if args.configs == "all" else _parse_configs(args.configs)
-        env_kwargs = {
-            k: v
-            for k, v in (("width", args.width), ("height", args.height), ("max_episode_steps", args.max_episode_steps))
-            if v is not None
-        }
+        preset = _run_preset(args)
+        configs = None if args.configs == "all" else _config_list(args.configs)
+        env_kwargs = _run_env_kwargs(args)
         result = run_sweep(
             preset,
             args.policy,
@@ -470,7 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-progress", action="store_true")
     _add_rerun_arguments(run)
-    run.set_defaults(func=_run)
+    run.set_defaults(func=_run, check=_check_run_args, parser=run)
 
     compare = sub.add_parser(
         "compare",
@@ -541,6 +672,15 @@ def main(argv: list[str] | None = None) -> int:
     # headless rendering on the CPU unless the user chose a backend; set before mujoco loads
     os.environ.setdefault("MUJOCO_GL", "egl")
     args = build_parser().parse_args(argv)
+    check = getattr(args, "check", None)  # a command's checks of its arguments, before any work
+    if check is not None:
+        try:
+            check(args)
+        except _UsageError as err:
+            args.parser.error(str(err))  # "evla-bench run: error: ...", exit status 2
+        except KeyboardInterrupt:
+            print("\nevla-bench: interrupted while checking the arguments; nothing ran", file=sys.stderr)
+            return 130
     if getattr(args, "json", None):
         target = Path(args.json)
         if target.is_dir():

@@ -73,11 +73,6 @@ PRESETS: dict[str, Preset] = {
         Preset("main", "the main job: 200, 75, 40 and 20 lux", _lux(200, 75, 40, 20)),
         Preset("smoke", "a quick check (CI): 200 and 20 lux", _lux(200, 20)),
         Preset("lowlight", "paper Tab. 1: 75 .. 20 lux", _lux(75, 40, 35, 30, 25, 20)),
-        Preset(
-            "competence",
-            "closed-loop competence of the learned policies: their training light and the dark",
-            _lux(200, 75, 25, 20),
-        ),
         Preset("extreme", "paper Tab. S1: 15 .. 2 lux", _lux(15, 10, 8, 6, 4, 2)),
         Preset(
             "blur",
@@ -110,6 +105,11 @@ PRESETS: dict[str, Preset] = {
                 Variant(name.replace("_", " "), {"representation": name})
                 for name in ("voxel_grid", "time_surface", "polarity_sum", "count")
             ),
+        ),
+        Preset(
+            "competence",
+            "closed-loop competence of the learned policies: their training light and the dark",
+            _lux(200, 75, 25, 20),
         ),
     )
 }

@@ -147,3 +147,167 @@ def test_ctrl_c_stops_a_sweep_with_a_message_and_keeps_its_episodes(tmp_path):
     assert f"interrupted; the finished episodes are saved in {out}/results.jsonl" in err
     saved = [json.loads(line) for line in results.read_text().splitlines()]
     assert 1 <= len(saved) < 10 and all(r["status"] == "ok" for r in saved)
+
+
+def _no_sweep(*args, **kwargs):
+    raise AssertionError("the checks let a bad argument through: the sweep started")
+
+
+def refused(capsys, monkeypatch, tmp_path, *args) -> str:
+    """``evla-bench run ARGS`` (the smoke preset) refused before any work: exit status 2, the
+    argparse-style error line (returned), no sweep started, nothing written to --out."""
+    monkeypatch.setattr("evla_sim.bench.run_sweep.run_sweep", _no_sweep)
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as stop:
+        main(["run", "--preset", "smoke", "--no-progress", "--out", str(out), *args])
+    assert stop.value.code == 2 and not out.exists()
+    err = capsys.readouterr().err
+    assert err.startswith("usage: evla-bench run") and "Traceback" not in err
+    (line,) = [ln for ln in err.splitlines() if ln.startswith("evla-bench run: error: ")]
+    return line.removeprefix("evla-bench run: error: ")
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--configs", "42"], "--configs 42: EVLA/PickPlace-v0 has 10 fixed configurations, 0-9 (or 'all'); got 42"),
+        (
+            ["--configs", "3,-1"],
+            "--configs 3,-1: EVLA/PickPlace-v0 has 10 fixed configurations, 0-9 (or 'all'); got -1",
+        ),
+        (["--configs", "1,x"], "--configs must be 'all' or comma-separated integers; got '1,x'"),
+        (["--seeds", "0", "-1"], "--seeds -1: reset seeds must be integers >= 0"),
+        (["--configs", "0,3,0"], "--configs 0,3,0: 0 is given twice; give each once"),
+        (["--seeds", "1", "2", "1"], "--seeds 1 2 1: 1 is given twice; give each once"),
+        (["--workers", "0"], "--workers 0: the number of worker processes must be >= 1"),
+        (["--random", "-3"], "--random -3: the number of random spawns per cell must be >= 0"),
+        (["--retries", "-1"], "--retries -1: the number of retries of a failed episode must be >= 0"),
+        (["--rerun-failed-only"], "--rerun-failed-only keeps only some of --rerun's recordings: give --rerun DIR"),
+        (["--lux", "30"], "--lux 30: preset 'smoke' has no condition at 30 lux; its levels: 200, 20"),
+    ],
+)
+def test_run_refuses_bad_numbers_before_any_work(args, message, capsys, monkeypatch, tmp_path):
+    assert refused(capsys, monkeypatch, tmp_path, *args).startswith(message)
+
+
+@pytest.mark.parametrize("flag", ["--width", "--height"])
+@pytest.mark.parametrize("value, reason", [("0", "must be an integer >= 1; got 0"), ("-10", ">= 1; got -10"),
+                                           ("5000", "must fit the model's offscreen framebuffer")])  # fmt: skip
+def test_run_refuses_a_frame_size_the_env_refuses(flag, value, reason, capsys, monkeypatch, tmp_path):
+    """The env's own kwargs check judges --width and --height (one env made per task)."""
+    line = refused(capsys, monkeypatch, tmp_path, flag, value)
+    assert line.startswith(f"{flag} {value}: EVLA/PickPlace-v0 refuses it: ") and reason in line
+
+
+def test_run_names_both_frame_flags_when_the_env_refuses_them(capsys, monkeypatch, tmp_path):
+    line = refused(capsys, monkeypatch, tmp_path, "--width", "5000", "--height", "64")
+    assert line.startswith("--width 5000 --height 64: EVLA/PickPlace-v0 refuses them: ") and "got 5000x64" in line
+
+
+def test_run_refuses_a_bad_argument_with_exit_2_and_no_traceback(tmp_path):
+    out = run_cli("run", "--preset", "smoke", "--random", "-3", "--out", str(tmp_path / "never"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr and not (tmp_path / "never").exists()
+    assert out.stderr.splitlines()[-1] == (
+        "evla-bench run: error: --random -3: the number of random spawns per cell must be >= 0 (0: the fixed "
+        "configurations)"
+    )
+
+
+def write_recipe(folder, name="probe", **fields) -> str:
+    """A recipe file for tests/bench/probe_policy.py (kind entry_point), ``fields`` changed."""
+    recipe = {
+        "name": name,
+        "kind": "entry_point",
+        "entry_point": "tests.bench.probe_policy:make",
+        "description": "test double",
+        "event_frame": {},
+        "options": {"log_dir": str(folder)},
+        **fields,
+    }
+    path = folder / f"{name}.json"
+    path.write_text(json.dumps(recipe))
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "fields, reason",
+    [
+        ({"entry_point": "tests.bench.probe_policy:nope"}, "cannot load entry point 'tests.bench.probe_policy:nope'"),
+        ({"entry_point": "tests.bench.no_such_module:make"}, "No module named 'tests.bench.no_such_module'"),
+        ({"event_frame": {"window": "sliding"}}, "bad event_frame: event window must be one of"),
+        ({"options": {"log_dir": "x", "colour": "red"}}, "its policy does not build: "),
+        ({"options": ["log_dir"]}, "options must be a JSON object"),
+        ({"kind": "magic"}, "has kind 'magic'"),
+    ],
+)
+def test_run_refuses_a_bad_recipe_naming_its_file(fields, reason, capsys, monkeypatch, tmp_path):
+    path = write_recipe(tmp_path, **fields)
+    line = refused(capsys, monkeypatch, tmp_path, "--policy", "scripted_expert", path)
+    assert line.startswith(f"--policy: policy recipe {path}") and reason in line, line
+    if "colour" in str(fields):
+        assert "colour" in line  # the factory's own complaint, once, before any episode
+
+
+def test_run_refuses_a_learned_recipe_without_checkpoint_unless_it_asks_for_random_weights(
+    capsys, monkeypatch, tmp_path
+):
+    """An untrained E-VLA policy is scored only when its recipe says "random_weights": true."""
+    tiny = {"image_height": 24, "image_width": 32, "vit_dim": 32, "vit_depth": 2, "vit_heads": 2, "patch_size": 8,
+            "chunk_size": 4, "n_action_steps": 4, "head_hidden_dim": 32}  # fmt: skip
+    learned = {"entry_point": "evla_sim.policies.evla.rollout_policy:make_evla_policy", "checkpoint": None}
+    path = write_recipe(tmp_path, "untrained", **learned, options={"fusion": "adapter", **tiny})
+    line = refused(capsys, monkeypatch, tmp_path, "--policy", path)
+    assert line.startswith(f"--policy: policy recipe {path} runs ") and '"random_weights": true' in line
+
+    path = write_recipe(tmp_path, "random", **learned, options={"fusion": "adapter", "random_weights": True, **tiny})
+    sentinel = "checks passed: the sweep starts"
+    monkeypatch.setattr("evla_sim.bench.run_sweep.run_sweep", lambda *a, **k: pytest.fail(sentinel))
+    with pytest.raises(pytest.fail.Exception, match=sentinel):
+        main(["run", "--preset", "smoke", "--policy", path, "--width", "86", "--height", "64", "--no-progress"])
+
+
+def damaged_checkpoint(tmp_path, change) -> str:
+    """A copy of the committed image_only checkpoint with ``change`` applied to its config.json
+    (a dict of new fields, or a string for the whole file)."""
+    import shutil
+
+    from evla_sim.paths import data_dir
+
+    folder = tmp_path / "damaged"
+    shutil.copytree(data_dir("policies") / "checkpoints" / "image_only", folder)
+    config = folder / "config.json"
+    text = change if isinstance(change, str) else json.dumps({**json.loads(config.read_text()), **change})
+    config.write_text(text)
+    return str(folder)
+
+
+@pytest.mark.parametrize(
+    "change, reason",
+    [
+        ('{"type": "evla", ', "is not readable JSON: Expecting property name enclosed in double quotes"),
+        ({"chunk_size": -3}, "is not a valid 'evla' policy config: Couldn't instantiate class EvlaConfig"),
+        ({"colour": "red"}, "The fields `colour` are not valid for EvlaConfig"),
+    ],
+)
+def test_run_refuses_a_damaged_checkpoint_naming_its_config_file(change, reason, capsys, monkeypatch, tmp_path):
+    folder = damaged_checkpoint(tmp_path, change)
+    line = refused(capsys, monkeypatch, tmp_path, "--policy", folder)
+    assert f"checkpoint config {folder}/config.json " in line and reason in line, line
+    if change == {"chunk_size": -3}:
+        assert "chunk_size must be a positive integer; got -3" in line  # draccus's cause, spelled out
+    recipe = write_recipe(tmp_path, "from_recipe", entry_point="evla_sim.policies.evla.rollout_policy:make_evla_policy",
+                          checkpoint=folder, event_frame=None, options={})  # fmt: skip
+    line = refused(capsys, monkeypatch, tmp_path, "--policy", recipe)
+    assert line.startswith(f"--policy {recipe}: checkpoint config {folder}/config.json ") and reason in line, line
+
+
+def test_run_refuses_options_a_checkpoint_policy_does_not_take(capsys, monkeypatch, tmp_path):
+    """A learned family's factory takes **options: building the policy once judges them."""
+    from evla_sim.paths import data_dir
+
+    committed = json.loads((data_dir("policies") / "image_only.json").read_text())
+    checkpoint = str(data_dir("policies") / committed["checkpoint"])
+    path = write_recipe(tmp_path, "image_only_bogus", entry_point=committed["entry_point"], event_frame=None,
+                        checkpoint=checkpoint, options={"n_action_steps": 3, "bogus": 1})  # fmt: skip
+    line = refused(capsys, monkeypatch, tmp_path, "--policy", path)
+    assert line.startswith(f"--policy: policy recipe {path}: its policy does not build: ") and "['bogus']" in line

@@ -56,7 +56,7 @@ def _untrained_events_recipe(folder: Path) -> str:
         "event_frame": EventFrameSpec().resolve(bayer=True).to_dict(),
         "checkpoint": None,
         "entry_point": "evla_sim.policies.evla.rollout_policy:make_evla_policy",
-        "options": {"fusion": "events", **tiny},
+        "options": {"fusion": "events", "random_weights": True, **tiny},
     }
     path = folder / "tiny_events.json"
     path.write_text(json.dumps(recipe))

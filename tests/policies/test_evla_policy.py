@@ -405,7 +405,7 @@ def test_an_entry_point_recipe_runs_the_family(tmp_path):
         "event_frame": EventFrameSpec().to_dict(),
         "checkpoint": None,
         "entry_point": "evla_sim.policies.evla.rollout_policy:make_evla_policy",
-        "options": {"fusion": "adapter", **TINY},
+        "options": {"fusion": "adapter", "random_weights": True, **TINY},
     }
     path = tmp_path / "tiny_adapter.json"
     path.write_text(json.dumps(recipe))

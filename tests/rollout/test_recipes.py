@@ -9,6 +9,7 @@ import pytest
 import evla_sim  # noqa: F401
 from evla_sim.events import EventFrameSpec
 from evla_sim.policies import load_recipe, make_policy
+from evla_sim.policies.recipes import LEARNED_FACTORIES
 
 
 def write(tmp_path, **fields):
@@ -96,3 +97,60 @@ def test_recipes_are_found_by_name_in_the_policy_path_first(tmp_path, monkeypatc
     monkeypatch.delenv(POLICY_PATH_ENV)
     with pytest.raises(ValueError, match="unknown policy recipe 'mine'"):
         load_recipe("mine")
+
+
+@pytest.mark.parametrize("entry_point", LEARNED_FACTORIES)
+def test_a_learned_recipe_without_checkpoint_must_ask_for_random_weights(tmp_path, entry_point):
+    """A forgotten checkpoint is refused when the recipe loads, not scored as random weights."""
+    untrained = {"entry_point": entry_point, "checkpoint": None}
+    with pytest.raises(ValueError, match=r'mine.json runs .* "checkpoint": null.*"random_weights": true'):
+        load_recipe(write(tmp_path, **untrained, options={"fusion": "adapter"}))
+    with pytest.raises(ValueError, match="mine.json: option \"random_weights\" must be true or false; got 'yes'"):
+        load_recipe(write(tmp_path, **untrained, options={"random_weights": "yes"}))
+    (tmp_path / "weights").mkdir()
+    with pytest.raises(ValueError, match='option "random_weights" applies only without a "checkpoint"'):
+        load_recipe(write(tmp_path, entry_point=entry_point, checkpoint="weights", options={"random_weights": True}))
+    recipe = load_recipe(write(tmp_path, **untrained, options={"fusion": "adapter", "random_weights": True}))
+    assert recipe.checkpoint is None and recipe.options["random_weights"] is True
+    load_recipe(write(tmp_path, entry_point=entry_point, checkpoint="weights", options={}))  # trained: no option
+
+
+@pytest.mark.parametrize("entry_point", LEARNED_FACTORIES)
+def test_the_learned_factories_take_random_weights_only_as_true(entry_point):
+    import importlib
+
+    module, _, name = entry_point.partition(":")
+    make = getattr(importlib.import_module(module), name)
+    env = gym.make("EVLA/PickPlace-v0", width=86, height=64)
+    try:
+        with pytest.raises(ValueError, match="random_weights must be True, or give a checkpoint; got random_weights=0"):
+            make(env, None, random_weights=0)
+    finally:
+        env.close()
+
+
+def test_check_recipe_names_the_file_of_a_variant_frame_that_does_not_apply(tmp_path):
+    """The adapter recipes demosaic their count frame; a variant switching to the time surface
+    (which has no demosaicked form) cannot apply to them."""
+    from evla_sim.policies.recipes import RecipeError, check_recipe
+
+    path = write(tmp_path, event_frame={"demosaic": True})
+    with pytest.raises(RecipeError, match=rf"{path}: the variant's event-frame change .*time_surface.* does not apply"):
+        check_recipe(load_recipe(path), None, [{}, {"representation": "time_surface"}])
+    check_recipe(load_recipe(path), None, [{}, {"representation": "polarity_sum"}])
+
+
+def test_check_recipe_builds_the_policy_once_and_names_the_file_when_it_does_not(tmp_path):
+    from evla_sim.policies.recipes import RecipeError, check_recipe
+
+    env = gym.make("EVLA/PickPlace-v0", width=86, height=64)
+    try:
+        check_recipe(load_recipe(write(tmp_path)), env, [{"window_size": 500}])
+        path = write(tmp_path, options={"log_dir": str(tmp_path), "speed": 2})
+        with pytest.raises(RecipeError, match=rf"{path}: its policy does not build: .*'speed'"):
+            check_recipe(load_recipe(path), env)
+        path = write(tmp_path, entry_point="tests.bench.probe_policy:FrameProbe.nope")
+        with pytest.raises(RecipeError, match=rf"{path}: cannot load entry point"):
+            check_recipe(load_recipe(path), env)
+    finally:
+        env.close()

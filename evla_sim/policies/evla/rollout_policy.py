@@ -132,12 +132,14 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
             changes); None for an image-only policy.
         checkpoint: a folder of :func:`~evla_sim.policies.evla.processor_evla.save_evla_checkpoint`;
             None builds an untrained policy (random weights, seeded by ``seed``, identity
-            normalisation), for smoke tests.
+            normalisation), for smoke tests: a recipe must then ask for it with the option
+            ``"random_weights": true`` (:data:`evla_sim.policies.recipes.LEARNED_FACTORIES`).
         options: with a checkpoint only :data:`CHECKPOINT_OPTIONS`: ``device``,
             ``n_action_steps`` (actions executed from each predicted chunk before the next is
             predicted, 1 ... ``chunk_size``; default: the checkpoint's) and
             ``temporal_ensemble_coeff`` (ACT's temporal ensembling, with ``n_action_steps`` 1;
-            see :class:`EvlaConfig`); without, :class:`EvlaConfig` fields (e.g. a tiny size). ``fusion``
+            see :class:`EvlaConfig`); without, ``random_weights`` (True, the default: the one
+            allowed value) and :class:`EvlaConfig` fields (e.g. a tiny size). ``fusion``
             defaults to ``"image"`` when ``event_frame`` is None and to ``"adapter"`` otherwise;
             ``event_frame`` of the config follows ``event_frame``.
     """
@@ -171,6 +173,12 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
         policy.reset()
     else:
         options = dict(options)
+        random_weights = options.pop("random_weights", True)
+        if random_weights is not True:
+            raise ValueError(
+                "make_evla_policy without a checkpoint builds an untrained policy (random weights): "
+                f"random_weights must be True, or give a checkpoint; got random_weights={random_weights!r}"
+            )
         options.setdefault("fusion", "image" if event_frame is None else "adapter")
         if event_frame is not None:
             options.setdefault("event_frame", event_frame.to_dict())

@@ -39,8 +39,11 @@ def make_smolvla_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint
         checkpoint: a ``save_pretrained`` folder with its processors (``lerobot-train``'s
             ``pretrained_model``); None builds an untrained policy from ``options``
             (:class:`SmolVLAEvlaConfig` fields; ``vlm_model_name`` must then name a local folder
-            offline, e.g. :func:`~evla_sim.policies.smolvla_evla.tiny_vlm.write_tiny_smolvlm`'s).
-        options: with a checkpoint only ``device``.
+            offline, e.g. :func:`~evla_sim.policies.smolvla_evla.tiny_vlm.write_tiny_smolvlm`'s);
+            a recipe must then ask for it with the option ``"random_weights": true``
+            (:data:`evla_sim.policies.recipes.LEARNED_FACTORIES`).
+        options: with a checkpoint only ``device``; without, ``random_weights`` (True, the
+            default: the one allowed value) and :class:`SmolVLAEvlaConfig` fields.
     """
     cfg = env.unwrapped.sensor_config
     if checkpoint is not None:
@@ -52,6 +55,12 @@ def make_smolvla_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint
         policy, pre, post = load_lerobot_checkpoint(checkpoint, device=options.get("device"))
     else:
         options = dict(options)
+        random_weights = options.pop("random_weights", True)
+        if random_weights is not True:
+            raise ValueError(
+                "make_smolvla_evla_policy without a checkpoint builds an untrained policy (random weights): "
+                f"random_weights must be True, or give a checkpoint; got random_weights={random_weights!r}"
+            )
         options.setdefault("fusion", "image" if event_frame is None else "adapter")
         if event_frame is not None:
             options.setdefault("event_frame", event_frame.to_dict())
