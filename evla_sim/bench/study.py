@@ -109,7 +109,7 @@ _MIX_TEXT = "308 scripted-expert Pick-Place demonstrations at 200, 100, 75 and 4
 _BRIGHT_TEXT = "92 scripted-expert Pick-Place demonstrations at 200 lux only (the paper's Tab. 2 models)"
 
 POLICIES: tuple[PolicyPlan, ...] = (
-    PolicyPlan("image_only", _MIXED, "image", f"E-VLA image-only baseline, trained on {_MIX_TEXT}", {**REPLAN, **CNN}),
+    PolicyPlan("image_only", _MIXED, "image", f"E-VLA image-only baseline, trained on {_MIX_TEXT}", REPLAN),
     PolicyPlan(
         "image_augment",
         _MIXED,
@@ -125,12 +125,8 @@ POLICIES: tuple[PolicyPlan, ...] = (
         f"RetinexNet row), trained on {_MIX_TEXT}",
         {**REPLAN, "enhance": "retinex"},
     ),
-    PolicyPlan(
-        "overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", {**REPLAN, **CNN}
-    ),
-    PolicyPlan(
-        "adapter", _MIXED, "adapter", f"E-VLA hierarchical event adapter, trained on {_MIX_TEXT}", {**REPLAN, **CNN}
-    ),
+    PolicyPlan("overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", REPLAN),
+    PolicyPlan("adapter", _MIXED, "adapter", f"E-VLA hierarchical event adapter, trained on {_MIX_TEXT}", REPLAN),
     PolicyPlan(
         "image_only_200lux",
         (BRIGHT,),
