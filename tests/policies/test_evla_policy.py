@@ -314,6 +314,25 @@ def test_augmentation_follows_its_generator_and_rate():
     assert (a[mask_a].mean(dim=(1, 2, 3)) < images[mask_a].mean(dim=(1, 2, 3))).all()  # gamma > 1 darkens
 
 
+def test_random_shift_moves_every_input_of_a_sample_alike():
+    """A sample's APS and event frames get the same offset, so a pixel marked in both lands at
+    the same place; offsets stay within the pad, and pad 0 leaves the batch as it is."""
+    from evla_sim.policies.evla.augment import random_shift
+
+    a = torch.zeros(16, 3, 24, 32)
+    a[:, :, 12, 16] = 1.0
+    b = a.clone() * 2
+    sa, sb = random_shift([a, b], 3, torch.Generator().manual_seed(0))
+    assert sa.shape == a.shape and torch.equal(sb, 2 * sa)
+    for i in range(16):
+        y, x = (sa[i, 0] == 1.0).nonzero()[0].tolist()
+        assert abs(y - 12) <= 3 and abs(x - 16) <= 3
+    assert len({tuple((sa[i, 0] == 1.0).nonzero()[0].tolist()) for i in range(16)}) > 1  # offsets vary
+    assert random_shift([a], 0, torch.Generator())[0] is a
+    with pytest.raises(ValueError, match="random_shift_px must be an integer in 0 ... 6 .*got 7"):
+        tiny(random_shift_px=7)
+
+
 def test_the_enhancements_brighten_a_dark_frame():
     dark = np.random.default_rng(0).integers(0, 30, (24, 32, 3), dtype=np.uint8)
     for out in (gamma_correct(dark, 0.5), clahe(dark), multiscale_retinex(dark)):

@@ -50,3 +50,23 @@ def augment_images(
     out = images.clone()
     out[idx.to(device)] = out_sub
     return out, chosen
+
+
+def random_shift(images: list[torch.Tensor], pad_px: int, generator: torch.Generator) -> list[torch.Tensor]:
+    """The random-shift augmentation of Kostrikov et al., "Image Augmentation Is All You Need:
+    Regularizing Deep Reinforcement Learning from Pixels" (DrQ, ICLR 2021), also Diffusion
+    Policy's random crop: each (B, C, H, W) batch is padded by ``pad_px`` pixels on every side
+    (edge pixels repeated) and cropped back to H x W at an integer offset drawn per sample,
+    uniform in [0, 2 * pad_px] along each axis. Every tensor in ``images`` gets the same offsets,
+    so the APS frame and the event frame of a sample stay aligned. Offsets are drawn on the CPU
+    from ``generator``."""
+    if pad_px <= 0 or not images:
+        return images
+    b, _, h, w = images[0].shape
+    dy = torch.randint(0, 2 * pad_px + 1, (b,), generator=generator).tolist()
+    dx = torch.randint(0, 2 * pad_px + 1, (b,), generator=generator).tolist()
+    out = []
+    for x in images:
+        padded = torch.nn.functional.pad(x, (pad_px,) * 4, mode="replicate")
+        out.append(torch.stack([padded[i, :, dy[i] : dy[i] + h, dx[i] : dx[i] + w] for i in range(b)]))
+    return out

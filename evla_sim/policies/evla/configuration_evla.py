@@ -155,6 +155,9 @@ class EvlaConfig(PreTrainedConfig):
             the head train).
 
     Augmentation and enhancement (the paper's image baselines, Tab. 1):
+        random_shift_px: while training, every image input of a sample is shifted by the same
+            random integer offset of up to this many pixels per axis (pad with edge pixels,
+            crop back; DrQ's random shift, Kostrikov et al., ICLR 2021); 0: off.
         augment: random gamma and directional motion blur on the APS frame while training.
         augment_prob: fraction of samples augmented (0.8).
         augment_gamma: [low, high] gamma range (1.1-2.8; >1 darkens).
@@ -208,6 +211,7 @@ class EvlaConfig(PreTrainedConfig):
     dark_dropout_lux: list[float] = field(default_factory=lambda: [2.0, 25.0])
     train_stage: str = "joint"
 
+    random_shift_px: int = 0
     augment: bool = False
     augment_prob: float = 0.8
     augment_gamma: list[float] = field(default_factory=lambda: [1.1, 2.8])
@@ -360,6 +364,14 @@ class EvlaConfig(PreTrainedConfig):
         self.fusion_depths = [int(d) for d in depths]
 
     def _check_images(self) -> None:
+        if (
+            not _is_int(self.random_shift_px)
+            or not 0 <= self.random_shift_px <= min(self.image_height, self.image_width) // 4
+        ):
+            raise ValueError(
+                f"EvlaConfig.random_shift_px must be an integer in 0 ... {min(self.image_height, self.image_width) // 4} "
+                f"(a quarter of the smaller image side); got {self.random_shift_px!r}"
+            )
         if not isinstance(self.augment, bool):
             raise ValueError(f"EvlaConfig.augment must be True or False; got {self.augment!r}")
         if self.augment and self.fusion == "overlay":

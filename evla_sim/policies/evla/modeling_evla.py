@@ -44,7 +44,7 @@ from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor, nn
 
-from evla_sim.policies.evla.augment import augment_images
+from evla_sim.policies.evla.augment import augment_images, random_shift
 from evla_sim.policies.evla.cnn_encoder import CnnEncoder
 from evla_sim.policies.evla.configuration_evla import (
     ACTION_DIM,
@@ -207,6 +207,11 @@ class EvlaPolicy(PreTrainedPolicy):
                 batch[IMAGE_KEY], self._generator, c.augment_prob, tuple(c.augment_gamma), tuple(c.augment_blur_px)
             )
             info["augmented"] = float(augmented.float().mean())
+        if self.training and self.config.random_shift_px > 0:
+            batch = dict(batch)
+            keys = [k for k in (*self.config.image_keys, DARK_IMAGE_KEY) if k in batch]
+            shifted = random_shift([batch[k] for k in keys], self.config.random_shift_px, self._generator)
+            batch.update(zip(keys, shifted, strict=True))
         drop = self.sample_image_dropout(size)
         if drop is not None:
             info["image_dropped"] = float(drop.float().mean())
