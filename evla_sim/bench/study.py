@@ -101,10 +101,11 @@ _MIXED = (BRIGHT, MIX)
 REPLAN = {"n_action_steps": 20}
 """Every study policy predicts 40-step chunks and executes the first 20 (0.67 s at 30 Hz)
 before predicting the next: more closed-loop than the paper's synchronous whole chunks."""
-CNN = {"encoder": "cnn"}
-"""The policies of the main comparison use the CNN encoder family (a compact GroupNorm ResNet):
-on the same 92 demonstrations and 4000 steps it was competent in closed loop where the ViT was not
-(image only at 200 lux, see ``benchmarks/results/competence``)."""
+CNN = {"encoder": "cnn", "random_shift_px": 4}
+"""The 200-lux policies use the CNN encoder family (a compact GroupNorm ResNet) trained with a
+random shift of up to 4 pixels (DrQ): on the same 92 demonstrations and 4000 steps, image only
+at 200 lux succeeded in 8 of 20 episodes without the shift, as the ViT did, and in most with it
+(``benchmarks/results/competence``, ``benchmarks/results/policy_probes``)."""
 _MIX_TEXT = "308 scripted-expert Pick-Place demonstrations at 200, 100, 75 and 40 lux (the paper's mix)"
 _BRIGHT_TEXT = "92 scripted-expert Pick-Place demonstrations at 200 lux only (the paper's Tab. 2 models)"
 
