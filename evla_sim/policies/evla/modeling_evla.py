@@ -20,8 +20,8 @@ Fusion modes (``config.fusion``; paper Sec. 3.4):
   colour c(p) of its latest event's polarity, the others keep the APS frame), built from the raw
   events by ``EventFrameBuilder.overlay`` before the model; the model is the image-only one, so
   overlay fusion adds no parameter.
-* ``adapter``: Eq. 6, the APS frame and the event frame through :class:`.encoder.EvlaEncoder`
-  with the event branch. While training, each sample's APS frame is replaced by a dark frame
+* ``adapter``: Eq. 6, the APS frame and the event frame through the encoder with its event
+  branch (:class:`.encoder.EvlaEncoder` or :class:`.cnn_encoder.CnnEncoder`). While training, each sample's APS frame is replaced by a dark frame
   with probability ``image_dropout``: the batch's ``observation.images.wrist_dark``
   (:data:`~.configuration_evla.DARK_IMAGE_KEY`) where it carries one, the training cache's
   re-simulation of the same frame at 2-25 lux (``dark_dropout_lux``;
