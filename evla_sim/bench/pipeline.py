@@ -267,13 +267,18 @@ class Pipeline:
         L, inputs = self.layout, self.policy_inputs(plan)
         exported = read_stamp(L.checkpoint(plan.name) / STAMP)
         if status_of(exported, inputs, True) == "done" and L.recipe(plan.name).is_file():
-            if json.loads(L.recipe(plan.name).read_text()).get("options") != plan.execution:
-                write_recipe(L, plan)  # only how it executes changed: the checkpoint stands
             return "done"
         run = status_of(read_stamp(L.run(plan.name) / STAMP), inputs, L.run(plan.name).exists())
         if run == "todo" and L.checkpoint(plan.name).exists():
             return "stale"
         return run
+
+    def _sync_recipe(self, plan: study.PolicyPlan) -> None:
+        """Rewrite a trained policy's recipe when only its plan's ``execution`` changed (the
+        checkpoint stands)."""
+        recipe = self.layout.recipe(plan.name)
+        if json.loads(recipe.read_text()).get("options") != plan.execution:
+            write_recipe(self.layout, plan)
 
     def evaluation_status(self, plan: study.EvaluationPlan) -> str:
         folder = self.layout.results(plan.name)
@@ -359,6 +364,7 @@ class Pipeline:
         for plan in plans:
             status = self.policy_status(plan)
             if status == "done":
+                self._sync_recipe(plan)
                 continue
             missing = [
                 d for d in plan.datasets if d not in recording and self.dataset_status(self.study.dataset(d)) != "done"
@@ -392,6 +398,9 @@ class Pipeline:
                 raise PipelineError(
                     f"evaluation {plan.name} scores {untrained}, not trained yet: run the train stage first"
                 )
+            for p in plan.policies:
+                if p in self._trained:
+                    self._sync_recipe(self.study.policy(p))
             status = self.evaluation_status(plan)
             if status == "done":
                 continue

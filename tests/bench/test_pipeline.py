@@ -104,8 +104,8 @@ def test_the_pipeline_resumes_after_a_kill_skips_what_is_done_and_reruns_what_ch
     # only how the checkpoint executes changed: the recipe is rewritten, the training stands
     replanned = Pipeline(root, with_steps(6, execution={"n_action_steps": 2}), progress=False)
     assert [r["status"] for r in replanned.status()] == ["done", "done", "stale"]
-    assert json.loads(layout.recipe("tiny_image").read_text())["options"] == {"n_action_steps": 2}
     assert replanned.train() == []
+    assert json.loads(layout.recipe("tiny_image").read_text())["options"] == {"n_action_steps": 2}
 
 
 def test_the_pipeline_names_unknown_stages_and_names(tmp_path):
