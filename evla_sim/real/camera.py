@@ -331,6 +331,8 @@ class Davis346Live(EventCameraSource):
             self.latest_frame = _relative_frame(self._newest_abs, self._t0)
 
     def read_until(self, t_us: int) -> CameraReading:
+        """Events with timestamps in [0, ``t_us``] and frames whose exposure ends in (0, ``t_us``],
+        on the clock restarted by :meth:`restart_clock`; data stamped before the restart is dropped."""
         target = self._t0 + int(t_us)
         last_data = time.perf_counter()
         while self._latest_us < target:
@@ -343,8 +345,11 @@ class Davis346Live(EventCameraSource):
             else:
                 time.sleep(0.0005)
         events = np.concatenate(self._pending_events) if self._pending_events else empty_events()
+        # a batch that straddles the reset (it was still in the driver's queue when the clock
+        # restarted) holds events from before time 0: they belong to the previous episode
+        events = events[events["t"] >= self._t0]
         now, later = events[events["t"] <= target], events[events["t"] > target]
-        frames = [f for f in self._pending_frames if f.t_us <= target]
+        frames = [f for f in self._pending_frames if self._t0 < f.t_us <= target]
         self._pending_events = [later] if later.size else []
         self._pending_frames = [f for f in self._pending_frames if f.t_us > target]
         out = tuple(_relative_frame(f, self._t0) for f in frames)

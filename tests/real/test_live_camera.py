@@ -26,6 +26,7 @@ class FakeDavis:
         self.biases = {}
         self.t = T0 - 2_000
         self.next_frame = T0 - 1_000
+        self.late = []  # batches handed out before the clock's own, as a queue the host drains late
         self._wall0 = time.perf_counter()
 
     def now(self) -> int:
@@ -47,6 +48,8 @@ class FakeDavis:
         return self.t < T0 + 200_000
 
     def getNextEventBatch(self):
+        if self.late:
+            return self.late.pop(0)
         if not self.isRunning() or self.t + 1_000 > self.now():
             return None
         store = dv.EventStore()
@@ -107,7 +110,7 @@ def test_events_and_frames_are_cut_at_the_step_time(monkeypatch):
     t0 = source._t0
     first = source.read_until(33_333)
     t = first.events["t"]
-    assert t.size and t.min() > -1_000 and t.max() <= 33_333
+    assert t.size and t.min() >= 0 and t.max() <= 33_333
     second = source.read_until(66_667)
     assert second.events["t"].min() > t.max() and second.events["t"].max() <= 66_667
     frame_ends = [T0 - 1_000 + k * 33_333 - t0 for k in range(1, 4)]
@@ -118,6 +121,21 @@ def test_events_and_frames_are_cut_at_the_step_time(monkeypatch):
     assert davis.exposure == datetime.timedelta(microseconds=20_000)
     with pytest.raises(ValueError, match="exposure_s"):
         source.set_exposure(0)
+
+
+def test_a_batch_that_straddles_the_reset_loses_its_part_before_time_zero(monkeypatch):
+    davis = FakeDavis()
+    fake, _ = fake_dv([device("DAVIS346", "00000499")], davis)
+    monkeypatch.setattr(camera_module, "import_dv", lambda: fake)
+    source = Davis346Live(timeout_s=0.2)
+    source.restart_clock()
+    t0 = source._t0
+    late = dv.EventStore()
+    for dt in (-900, -1, 0, 400):  # still queued in the driver when the clock restarted
+        late.push_back(t0 + dt, 7, 7, True)
+    davis.late.append(late)
+    t = source.read_until(10_000).events["t"]
+    assert t.min() == 0 and 400 in t and not (t < 0).any()
 
 
 def test_a_bias_file_is_checked_and_applied(monkeypatch, tmp_path):
