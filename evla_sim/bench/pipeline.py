@@ -211,12 +211,17 @@ class Pipeline:
     # inputs and statuses
 
     def policy_inputs(self, plan: study.PolicyPlan) -> dict:
-        return {
+        """What a training depends on: its plan, its datasets' inputs, and the inputs of the
+        policy it starts from (``init_from``, recursively)."""
+        inputs = {
             "plan": plan.training_dict(),
             "datasets": {d: _digest(dataset_inputs(self.study.dataset(d))) for d in plan.datasets},
             "train_version": TRAIN_VERSION,
             "checkpoint_every": CHECKPOINT_EVERY,
         }
+        if plan.init_from is not None:
+            inputs["init_from"] = _digest(self.policy_inputs(self.study.policy(plan.init_from)))
+        return inputs
 
     def evaluation_inputs(self, plan: study.EvaluationPlan) -> dict:
         """The sweep's plan, its preset, and each policy's identity: the inputs hash of a policy
@@ -360,12 +365,17 @@ class Pipeline:
         """The training children; ``recording`` maps the datasets recorded in the same schedule
         to their children's names (a training waits for those)."""
         plans = [self.study.policy(n) for n in names] if names else list(self.study.policies)
-        children = []
+        children, training = [], {p.name for p in plans if self.policy_status(p) != "done"}
         for plan in plans:
             status = self.policy_status(plan)
             if status == "done":
                 self._sync_recipe(plan)
                 continue
+            init = plan.init_from
+            if init is not None and init not in training and self.policy_status(self.study.policy(init)) != "done":
+                raise PipelineError(
+                    f"policy {plan.name} starts from {init}, not trained yet: train it first (or name both in --only)"
+                )
             missing = [
                 d for d in plan.datasets if d not in recording and self.dataset_status(self.study.dataset(d)) != "done"
             ]
@@ -380,6 +390,8 @@ class Pipeline:
                 status = "todo"
             child = self._train_child(plan, status, 1 if jobs > 1 else None)
             child.after = tuple(recording[d] for d in plan.datasets if d in recording)
+            if init in training:
+                child.after += (f"train {init}",)
             children.append(child)
         return children
 
@@ -548,6 +560,8 @@ class Pipeline:
             config = run / "config.json"
             write_atomic(config, json.dumps(plan.config).encode())
             argv += ["--fusion", plan.fusion, "--seed", str(plan.seed), "--config-json", str(config)]
+            if plan.init_from is not None:
+                argv += ["--init-from", str(L.checkpoint(plan.init_from))]
         write_stamp(stamp_path, "train", plan.name, inputs, False, previous)
 
         def finish(seconds: float) -> None:

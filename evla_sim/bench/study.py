@@ -44,7 +44,10 @@ class PolicyPlan:
     ``execution`` the recipe options that change how the trained checkpoint acts, not what it
     learns (``n_action_steps``, ``temporal_ensemble_coeff``: see
     :func:`~evla_sim.policies.evla.rollout_policy.make_evla_policy`); changing them rewrites the
-    recipe and re-runs the evaluations, never the training."""
+    recipe and re-runs the evaluations, never the training. ``init_from`` names the study
+    policy whose exported weights start this one (``evla-train --init-from``: the paper's
+    progressive schedule, :mod:`evla_sim.train.warm_start`); it trains first, and a change to it
+    retrains this one."""
 
     name: str
     datasets: tuple[str, ...]
@@ -55,14 +58,18 @@ class PolicyPlan:
     steps: int = 4000
     batch_size: int = 32
     seed: int = 0
+    init_from: str | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     def training_dict(self) -> dict:
-        """The fields that decide what training makes (all but ``execution``)."""
+        """The fields that decide what training makes (all but ``execution``; ``init_from``
+        only when set, so the plans without it keep their hashes)."""
         out = self.to_dict()
         del out["execution"]
+        if out["init_from"] is None:
+            del out["init_from"]
         return out
 
 
@@ -106,11 +113,44 @@ CNN = {"encoder": "cnn", "random_shift_px": 4}
 random shift of up to 4 pixels (DrQ): on the same 92 demonstrations and 4000 steps, image only
 at 200 lux succeeded in 8 of 20 episodes without the shift, as the ViT did, and in most with it
 (``benchmarks/results/competence``, ``benchmarks/results/policy_probes``)."""
+EVENT_STAGE = {"train_stage": "events", "optimizer_lr": 5e-4}
+JOINT_STAGE = {"optimizer_lr": 1e-4}
+"""The adapter's progressive schedule (the paper's Action -> Event -> Joint, its Tab. 5): the
+image-only policy of the same data is the Action stage; the Event stage starts from it and
+trains only the event branch and the fusion (learning rate 5e-4 as the paper's); the Joint
+stage then fine-tunes everything (1e-4). 1500 steps each here (the paper: 10k each)."""
+STAGE_STEPS = 1500
 _MIX_TEXT = "308 scripted-expert Pick-Place demonstrations at 200, 100, 75 and 40 lux (the paper's mix)"
 _BRIGHT_TEXT = "92 scripted-expert Pick-Place demonstrations at 200 lux only (the paper's Tab. 2 models)"
 
+
+def _adapter_stages(name: str, datasets: tuple[str, ...], image_only: str, text: str) -> tuple[PolicyPlan, ...]:
+    """The Event stage ``<name>_events`` from ``image_only``, then the Joint stage ``name``."""
+    return (
+        PolicyPlan(
+            f"{name}_events",
+            datasets,
+            "adapter",
+            f"E-VLA event adapter after its Event stage (event branch and fusion trained from {image_only}), "
+            f"trained on {text}",
+            {**REPLAN, **CNN, **EVENT_STAGE},
+            steps=STAGE_STEPS,
+            init_from=image_only,
+        ),
+        PolicyPlan(
+            name,
+            datasets,
+            "adapter",
+            f"E-VLA hierarchical event adapter (progressive schedule from {image_only}), trained on {text}",
+            {**REPLAN, **CNN, **JOINT_STAGE},
+            steps=STAGE_STEPS,
+            init_from=f"{name}_events",
+        ),
+    )
+
+
 POLICIES: tuple[PolicyPlan, ...] = (
-    PolicyPlan("image_only", _MIXED, "image", f"E-VLA image-only baseline, trained on {_MIX_TEXT}", REPLAN),
+    PolicyPlan("image_only", _MIXED, "image", f"E-VLA image-only baseline, trained on {_MIX_TEXT}", {**REPLAN, **CNN}),
     PolicyPlan(
         "image_augment",
         _MIXED,
@@ -126,8 +166,10 @@ POLICIES: tuple[PolicyPlan, ...] = (
         f"RetinexNet row), trained on {_MIX_TEXT}",
         {**REPLAN, "enhance": "retinex"},
     ),
-    PolicyPlan("overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", REPLAN),
-    PolicyPlan("adapter", _MIXED, "adapter", f"E-VLA hierarchical event adapter, trained on {_MIX_TEXT}", REPLAN),
+    PolicyPlan(
+        "overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", {**REPLAN, **CNN}
+    ),
+    *_adapter_stages("adapter", _MIXED, "image_only", _MIX_TEXT),
     PolicyPlan(
         "image_only_200lux",
         (BRIGHT,),
@@ -138,9 +180,7 @@ POLICIES: tuple[PolicyPlan, ...] = (
     PolicyPlan(
         "overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", {**REPLAN, **CNN}
     ),
-    PolicyPlan(
-        "adapter_200lux", (BRIGHT,), "adapter", f"E-VLA event adapter, trained on {_BRIGHT_TEXT}", {**REPLAN, **CNN}
-    ),
+    *_adapter_stages("adapter_200lux", (BRIGHT,), "image_only_200lux", _BRIGHT_TEXT),
 ) + tuple(
     # Tab. S4: one adapter per event representation (``adapter`` reads the paper's count frame),
     # each on the same data and schedule. The RGGB demosaic applies to the accumulation frames only.
@@ -195,6 +235,14 @@ class Study:
 
     def evaluation(self, name: str) -> EvaluationPlan:
         return _by_name(self.evaluations, name, "evaluation")
+
+    def __post_init__(self):
+        policies = [p.name for p in self.policies]
+        for plan in self.policies:
+            if plan.init_from is not None and plan.init_from not in policies[: policies.index(plan.name)]:
+                raise ValueError(
+                    f"policy {plan.name}: init_from {plan.init_from!r} must name a policy listed before it"
+                )
 
     @property
     def names(self) -> set[str]:

@@ -68,6 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=_positive_int, default=500, help="steps between checkpoints")
     p.add_argument("--seed", type=int, default=None, help="default: the --config-json's, else 0")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    p.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="start from a trained policy's weights (an exported policy folder or a run's pretrained_model): "
+        "the event adapter from the image-only policy, the paper's progressive schedule",
+    )
     p.add_argument("--image-size", type=_positive_int, nargs=2, metavar=("W", "H"), default=None)
     p.add_argument("--device", choices=("cpu", "cuda"), default=None, help="default: cpu")
     p.add_argument("--threads", type=_positive_int, default=None, help="torch threads (default: all cores)")
@@ -142,6 +150,15 @@ def run(args: argparse.Namespace) -> int:
             check_new_run(args.out)
         except ValueError as err:
             raise UsageError(str(err)) from None
+    if args.resume and args.init_from is not None:
+        raise UsageError("--init-from starts a fresh run; --resume continues from the run's own checkpoint")
+    if args.init_from is not None:  # before the cache is built: that takes minutes
+        from evla_sim.train.warm_start import WarmStartError, weights_file
+
+        try:
+            weights_file(args.init_from)
+        except WarmStartError as err:
+            raise UsageError(str(err)) from None
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
     try:
         recordings = [read_recording(root) for root in dataset_roots(args.dataset)]
@@ -186,8 +203,9 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             progress=not args.no_progress,
             lr_schedule=args.lr_schedule,
+            init_from=args.init_from,
         )
-    except ValueError as err:  # train()'s own checks: the run's schedule, the cache's inputs
+    except ValueError as err:  # train()'s own checks: the run's schedule, the cache's inputs, the warm start
         raise UsageError(str(err)) from None
     except DivergedError as err:  # not bad input as such: the run ran, and went to NaN or inf
         print(f"evla-train: error: {err}", file=sys.stderr)

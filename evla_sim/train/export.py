@@ -27,6 +27,7 @@ from evla_sim.provenance import git_commit
 from evla_sim.train.atomic import atomic_folder
 from evla_sim.train.cache import TrainingCache
 from evla_sim.train.loop import read_losses
+from evla_sim.train.warm_start import read_record
 
 WEIGHTS_FILE = "model.safetensors"
 TRAINING_FILE = "training.json"
@@ -46,7 +47,8 @@ def training_summary(run: Path, cache: TrainingCache, batch_size: int, lr_schedu
     """The facts of a run: the datasets' and the cache's identity (``dataset`` names the
     datasets joined by " + "; ``datasets`` lists each one's journal hash, episodes and frames), steps, the final loss (mean
     of the last :data:`FINAL_LOSS_STEPS` steps, normalised action units), the summed seconds per
-    step (data + model, from ``loss.csv``), and the parameter count."""
+    step (data + model, from ``loss.csv``), the parameter count, and the warm start
+    (``init_from``: :mod:`evla_sim.train.warm_start`'s record; None from random weights)."""
     rows = [(int(r[0]), float(r[1]), float(r[2])) for r in read_losses(Path(run) / "loss.csv")]
     tail = [loss for _, loss, _ in rows[-FINAL_LOSS_STEPS:]]
     datasets = [
@@ -71,6 +73,7 @@ def training_summary(run: Path, cache: TrainingCache, batch_size: int, lr_schedu
         "final_loss": sum(tail) / len(tail) if tail else None,
         "train_seconds": round(sum(s for _, _, s in rows), 1),
         "seconds_per_step": round(sum(s for _, _, s in rows) / len(rows), 4) if rows else None,
+        "init_from": read_record(run),
         "commit": git_commit(),
     }
 

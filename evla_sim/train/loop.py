@@ -49,6 +49,7 @@ from evla_sim.policies.evla.processor_evla import (
 )
 from evla_sim.train.atomic import atomic_folder
 from evla_sim.train.cache import TrainingCache
+from evla_sim.train.warm_start import warm_start, write_record
 
 CHECKPOINTS = "checkpoints"
 MODEL_DIR = "pretrained_model"
@@ -233,6 +234,7 @@ def train(
     progress: bool = True,
     stop_after: int | None = None,
     lr_schedule: str | None = None,
+    init_from: str | Path | None = None,
 ) -> TrainResult:
     """Train for ``steps`` total steps (a resumed run counts the checkpoint's steps).
 
@@ -246,6 +248,9 @@ def train(
         stop_after: stop after this many steps of this process (tests: a simulated kill).
         lr_schedule: one of :data:`LR_SCHEDULES` (:func:`learning_rate`, over ``steps``); None:
             the checkpoint's on resume, else ``"cosine"``. It is stored in each checkpoint.
+        init_from: a fresh run only: a trained policy's folder whose weights initialise the
+            new policy (:func:`evla_sim.train.warm_start.warm_start`; recorded in
+            ``warm_start.json``); None: random initialisation under ``config.seed``.
 
     Raises:
         DivergedError: a step's loss, or the weights at a checkpoint step, are not finite; the
@@ -254,6 +259,8 @@ def train(
     if lr_schedule is not None and lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}; got {lr_schedule!r}")
     out = Path(out)
+    if resume and init_from is not None:
+        raise ValueError("init_from applies to a fresh run; a resumed run continues from its own checkpoint")
     if not resume:
         check_new_run(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -272,7 +279,10 @@ def train(
         lr_schedule = saved
     else:
         torch.manual_seed(config.seed)
-        policy = EvlaPolicy(config).to(config.device)
+        policy = EvlaPolicy(config)
+        if init_from is not None:
+            write_record(out, warm_start(policy, init_from))
+        policy = policy.to(config.device)
         pre, post = make_evla_pre_post_processors(config, cache.stats)
     lr_schedule = lr_schedule or "cosine"
     missing = sorted(set(config.image_keys) - set(cache.images))

@@ -284,3 +284,27 @@ def test_children_start_after_the_children_they_wait_for_and_are_skipped_when_th
         run_children([child("x", "raise SystemExit(3)"), child("y", after=("x",)), child("z")], jobs=1, progress=False)
     assert "x exited with 3" in str(err.value) and "y skipped: x failed" in str(err.value)
     assert finished == ["z"] and not (tmp_path / "y").exists()
+
+
+def test_a_warm_started_policy_trains_after_its_source_and_retrains_when_the_source_changes(tmp_path):
+    import dataclasses
+
+    from evla_sim.bench import study
+    from tests.bench.pipeline_study import DATASET, POLICY
+
+    follower = dataclasses.replace(POLICY, name="tiny_follower", steps=2, init_from=POLICY.name)
+    plan = dataclasses.replace(TINY_STUDY, policies=(POLICY, follower))
+    pipeline = Pipeline(tmp_path, plan, progress=False)
+    write_stamp(Layout(tmp_path).dataset_stamp(DATASET.name), "record", DATASET.name, {}, True, 0.0)
+    pipeline.dataset_status = lambda _plan: "done"  # the recording itself is another test's
+    children = {c.name: c for c in pipeline._train_children(None, 1, {})}
+    assert children["train tiny_follower"].after == ("train tiny_image",)
+    argv = children["train tiny_follower"].argv
+    assert argv[argv.index("--init-from") + 1] == str(Layout(tmp_path).checkpoint(POLICY.name))
+    with pytest.raises(PipelineError, match="starts from tiny_image, not trained yet"):
+        pipeline._train_children(["tiny_follower"], 1, {})
+    changed = dataclasses.replace(plan, policies=(dataclasses.replace(POLICY, steps=5), follower))
+    assert Pipeline(tmp_path, changed).policy_inputs(follower) != pipeline.policy_inputs(follower)
+    assert "init_from" not in POLICY.training_dict()  # plans without a warm start keep their hashes
+    with pytest.raises(ValueError, match="init_from 'tiny_image' must name a policy listed before it"):
+        study.Study((DATASET,), (follower, POLICY), ())

@@ -110,12 +110,14 @@ def test_the_loss_falls_for_every_fusion_mode(fusion):
     assert losses[-1] < 0.8 * losses[0] and np.mean(losses[-5:]) < np.mean(losses[:5]), losses
 
 
-def test_the_events_stage_freezes_the_cnn_image_encoder():
+def test_the_events_stage_trains_only_the_event_branch_and_the_fusion():
     policy = make(tiny("adapter", train_stage="events"))
-    frozen = {id(p) for p in policy.model.encoder.image_parameters()}
+    encoder = policy.model.encoder
     trainable = {id(p) for p in policy.get_optim_params()}
-    assert frozen and not frozen & trainable
-    assert {id(p) for p in policy.model.encoder.event_stages.parameters()} <= trainable
+    adapter = {id(p) for p in (*encoder.event_stages.parameters(), *encoder.fuse.parameters())}
+    assert adapter and trainable == adapter
+    frozen = [*encoder.stem.parameters(), *encoder.stages.parameters(), *policy.model.head.parameters()]
+    assert frozen and not any(p.requires_grad for p in frozen)
 
 
 def test_a_cnn_checkpoint_round_trips(tmp_path):

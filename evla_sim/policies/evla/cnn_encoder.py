@@ -140,8 +140,10 @@ class CnnEncoder(nn.Module):
             f = f + fuse(torch.cat([f, e], dim=1))
         return self.readout(f)
 
-    def image_parameters(self):
-        """The image encoder's parameters, stem and stages (frozen in the adapter's ``"events"``
-        stage; the readout trains, as the ViT encoder's)."""
-        yield from self.stem.parameters()
-        yield from self.stages.parameters()
+    def adapter_named_parameters(self):
+        """(name, parameter) of the adapter's own modules, the event branch and the fusion
+        convolutions (the only ones that train in the adapter's ``"events"`` stage); none
+        without the adapter."""
+        if self.adapter:
+            yield from self.event_stages.named_parameters(prefix="event_stages")
+            yield from self.fuse.named_parameters(prefix="fuse")

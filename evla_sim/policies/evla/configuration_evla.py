@@ -151,8 +151,10 @@ class EvlaConfig(PreTrainedConfig):
             (:func:`evla_sim.sensors.relight.relight_aps_frame`); the default 2-25 lux is the
             paper's dark range, where the APS frame is mostly black-clipped.
         train_stage: adapter only: ``"joint"`` (everything trains) or ``"events"`` (the paper's
-            first stage: the image encoder is frozen and only the event branch, the Fuse MLPs and
-            the head train).
+            Event stage: only the adapter's own modules train, the event branch and the fusion;
+            the image encoder, its readout and the action head stay as they are, which is
+            useful only from a warm start, ``evla-train --init-from`` a trained image-only
+            policy: :mod:`evla_sim.train.warm_start`).
 
     Augmentation and enhancement (the paper's image baselines, Tab. 1):
         random_shift_px: while training, every image input of a sample is shifted by the same

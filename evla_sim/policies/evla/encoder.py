@@ -221,6 +221,9 @@ class EvlaEncoder(nn.Module):
                 k += 1
         return self.pool(f)
 
-    def image_parameters(self):
-        """The image encoder's parameters (frozen in the adapter's ``"events"`` stage)."""
-        return self.vit.parameters()
+    def adapter_named_parameters(self):
+        """(name, parameter) of the adapter's own modules, the event blocks and the Fuse MLPs
+        (the only ones that train in the adapter's ``"events"`` stage); none without the adapter."""
+        if self.fusion_depths:
+            yield from self.event_blocks.named_parameters(prefix="event_blocks")
+            yield from self.fuse.named_parameters(prefix="fuse")

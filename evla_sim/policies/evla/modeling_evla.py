@@ -142,15 +142,16 @@ class EvlaPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.model = EvlaModel(config)
-        if config.train_stage == "events":
-            for p in self.model.encoder.image_parameters():
-                p.requires_grad_(False)
+        if config.train_stage == "events":  # the paper's Event stage: only the adapter's own modules train
+            adapter = {id(p) for _, p in self.model.encoder.adapter_named_parameters()}
+            for p in self.parameters():
+                p.requires_grad_(id(p) in adapter)
         self._generator = torch.Generator().manual_seed(config.seed)
         self.reset()
 
     # --- LeRobot API ---------------------------------------------------------------------------
     def get_optim_params(self) -> list[nn.Parameter]:
-        """The trainable parameters (all but the image encoder in the adapter's ``"events"`` stage)."""
+        """The trainable parameters (in the adapter's ``"events"`` stage, only its event branch and fusion)."""
         return [p for p in self.parameters() if p.requires_grad]
 
     def reset(self) -> None:

@@ -1,0 +1,98 @@
+"""Warm start: a new :class:`~evla_sim.policies.evla.EvlaPolicy` initialised from a trained one.
+
+This is the paper's progressive schedule for the event adapter (E-VLA, the ablation of training
+recipes, Tab. 5, Pick-Place at 30 lux: "Action -> Event -> Joint" reaches 80-90 % where
+"Event -> Joint" reaches 50 %): the image-only
+policy is trained first, the adapter starts from its weights, with only the new event branch
+and fusion training (``train_stage="events"``), and then everything is fine-tuned
+(``"joint"``). Because the adapter's fusion layers start at zero, the warm-started adapter is,
+at step 0, exactly the image-only policy it came from.
+
+Rule: every tensor of the source must exist in the new policy with the same shape (so the
+encoder family, widths, input size, readout and chunk size must agree), and every tensor of the
+new policy that the source lacks must belong to the adapter's own modules (the event branch and
+the fusion): a source that would leave part of the image path at random initialisation is
+refused, naming the tensors.
+
+The run records where it started in ``<out>/warm_start.json`` (the source folder, the SHA-256
+of its weights file, what was loaded and what is new), which ``--export`` copies into
+``training.json``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from safetensors.torch import load_file
+
+from evla_sim.policies.evla.modeling_evla import EvlaPolicy
+
+WEIGHTS_FILE = "model.safetensors"
+RECORD_FILE = "warm_start.json"
+
+
+class WarmStartError(ValueError):
+    """The source checkpoint cannot initialise the new policy (the message says which tensors)."""
+
+
+def weights_file(source: str | Path) -> Path:
+    """The weights file of a checkpoint folder (WarmStartError naming the folder if it has none)."""
+    source = Path(source)
+    for candidate in (source / WEIGHTS_FILE, source / "pretrained_model" / WEIGHTS_FILE):
+        if candidate.is_file():
+            return candidate
+    raise WarmStartError(
+        f"--init-from {str(source)!r} holds no {WEIGHTS_FILE} (an exported policy folder, or a run's "
+        "checkpoints/<step>/pretrained_model)"
+    )
+
+
+def warm_start(policy: EvlaPolicy, source: str | Path) -> dict:
+    """Copy the weights of the checkpoint folder ``source`` into ``policy`` (module docstring);
+    returns the record written to ``warm_start.json``. Raises :class:`WarmStartError`."""
+    source = Path(source)
+    path = weights_file(source)
+    weights = load_file(str(path))
+    target = policy.state_dict()
+    unknown = sorted(k for k in weights if k not in target)
+    if unknown:
+        raise WarmStartError(
+            f"--init-from {str(source)!r} has {len(unknown)} tensors the new policy lacks "
+            f"(another architecture?): {', '.join(unknown[:5])}"
+        )
+    shapes = [
+        f"{k} {tuple(v.shape)} vs {tuple(target[k].shape)}" for k, v in weights.items() if v.shape != target[k].shape
+    ]
+    if shapes:
+        raise WarmStartError(
+            f"--init-from {str(source)!r}: tensor shapes differ from the new policy's (encoder widths, "
+            f"input size, readout or chunk size): {'; '.join(shapes[:5])}"
+        )
+    adapter_names = {f"model.encoder.{name}" for name, _ in policy.model.encoder.adapter_named_parameters()}
+    new = sorted(k for k in target if k not in weights)
+    outside = [k for k in new if k not in adapter_names]
+    if outside:
+        raise WarmStartError(
+            f"--init-from {str(source)!r} lacks {len(outside)} tensors of the new policy outside the event "
+            f"adapter, which would stay random: {', '.join(outside[:5])}"
+        )
+    policy.load_state_dict(weights, strict=False)  # copies, converting float16 exports to the policy's dtype
+    return {
+        "source": str(source),
+        "weights_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "loaded_tensors": len(weights),
+        "new_tensors": len(new),
+        "new_parameters": sum(target[k].numel() for k in new),
+    }
+
+
+def write_record(out: str | Path, record: dict) -> None:
+    Path(out, RECORD_FILE).write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+
+
+def read_record(out: str | Path) -> dict | None:
+    """The run's warm-start record, or None for a run that started from random weights."""
+    path = Path(out, RECORD_FILE)
+    return json.loads(path.read_text()) if path.is_file() else None
