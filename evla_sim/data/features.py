@@ -22,11 +22,13 @@ from evla_sim.robot import CONTROL_HZ, MOTOR_NAMES, ROBOT_TYPE  # noqa: F401  (R
 FPS = CONTROL_HZ
 """Frames per second: one frame per control step."""
 
-IMAGE_KEY = "observation.images.wrist"
-EVENT_FRAME_KEY = "observation.images.wrist_events"
-EVENTS_INDEX_KEY = "observation.events_index"
-STATE_KEY = "observation.state"
-ACTION_KEY = "action"
+from evla_sim.features import (  # the dataset's feature names, re-exported
+    ACTION_KEY,
+    EVENT_FRAME_KEY,
+    EVENTS_INDEX_KEY,
+    IMAGE_KEY,
+    STATE_KEY,
+)
 
 
 def dataset_features(width: int = 346, height: int = 260) -> dict[str, dict]:

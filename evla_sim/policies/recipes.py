@@ -29,9 +29,9 @@ the sweep's worker processes inherit it.
 A LeRobot ``PreTrainedPolicy`` checkpoint folder (``config.json`` with a policy ``type``, the
 weights and the processor files, as ``save_pretrained`` and ``lerobot-train`` write them) given
 instead of a recipe name is a recipe of kind ``"checkpoint"``: its event frame is the one its
-config names (:mod:`evla_sim.policies.lerobot_checkpoint`), its identity the hash of the folder.
+config names (:mod:`evla_sim.policies.checkpoint_policy`), its identity the hash of the folder.
 
-The learned families' factories (:data:`LEARNED_FACTORIES`) build an untrained policy, with random
+The learned families' factories (:data:`~evla_sim.policies.families.LEARNED_FACTORIES`) build an untrained policy, with random
 weights, when given no checkpoint; a recipe of theirs with ``"checkpoint": null`` must ask for that
 with the option ``"random_weights": true`` (a smoke test, a diagnostic), or :func:`load_recipe`
 refuses it: a forgotten checkpoint is never scored as if it were a trained policy.
@@ -44,7 +44,6 @@ episode, what only importing and building can tell (the entry point, a checkpoin
 from __future__ import annotations
 
 import hashlib
-import importlib
 import json
 import os
 from collections.abc import Sequence
@@ -53,16 +52,12 @@ from pathlib import Path
 
 from evla_sim.events.spec import EventFrameSpec
 from evla_sim.paths import data_dir
+from evla_sim.policies.families import LEARNED_FACTORIES, register
+from evla_sim.policies.families import load_factory as factory_of
 
 KINDS = ("scripted", "entry_point", "checkpoint")
-CHECKPOINT_FACTORY = "evla_sim.policies.lerobot_checkpoint:make_lerobot_policy"
+CHECKPOINT_FACTORY = "evla_sim.policies.checkpoint_policy:make_lerobot_policy"
 FIELDS = ("name", "kind", "description", "event_frame", "checkpoint", "entry_point", "options")
-LEARNED_FACTORIES = (
-    "evla_sim.policies.evla.rollout_policy:make_evla_policy",
-    "evla_sim.policies.smolvla_evla.rollout_policy:make_smolvla_evla_policy",
-)
-"""Entry points of the learned families: without a checkpoint they build random weights, which a
-recipe must ask for with the option ``"random_weights": true`` (module docstring)."""
 
 
 class RecipeError(ValueError):
@@ -251,8 +246,6 @@ def check_checkpoint_config(folder: Path) -> None:
     """
     from lerobot.configs.policies import PreTrainedConfig
 
-    from evla_sim.policies.lerobot_checkpoint import _REGISTERING_MODULES
-
     raw = read_checkpoint_config(folder)
     path = folder / "config.json"
     if raw is None:
@@ -260,9 +253,8 @@ def check_checkpoint_config(folder: Path) -> None:
     kind = raw.get("type")
     if not isinstance(kind, str):
         raise RecipeError(f'checkpoint config {path} names no policy "type"; got {kind!r}')
-    if kind in _REGISTERING_MODULES:
-        importlib.import_module(_REGISTERING_MODULES[kind])
     try:
+        register(kind)
         PreTrainedConfig.from_pretrained(folder, local_files_only=True)
     except Exception as err:  # noqa: BLE001  (draccus and LeRobot raise many kinds)
         raise RecipeError(f"checkpoint config {path} is not a valid {kind!r} policy config: {_reason(err)}") from None
@@ -350,9 +342,8 @@ def load_factory(recipe: PolicyRecipe):
     Raises:
         RecipeError: naming the recipe file, when the module does not import or lacks the name.
     """
-    module, _, attr = recipe.entry_point.partition(":")
     try:
-        found = getattr(importlib.import_module(module), attr)
+        found = factory_of(recipe.entry_point)
     except Exception as err:  # noqa: BLE001  (importing a module runs its code)
         raise RecipeError(
             f"policy recipe {recipe.path}: cannot load entry point {recipe.entry_point!r}: {_reason(err)}"

@@ -59,7 +59,7 @@ def test_a_folder_that_is_no_checkpoint_is_named(tmp_path):
 @pytest.mark.usefixtures("one_torch_thread")
 def test_a_stock_lerobot_checkpoint_is_scored_too(tmp_path):
     """ACT (no event input) through the generic adapter: APS frame, state and instruction."""
-    from evla_sim.policies.lerobot_checkpoint import LeRobotRolloutPolicy
+    from evla_sim.policies.checkpoint_policy import LeRobotRolloutPolicy
     from tests.lerobot_helpers import tiny_act_checkpoint
 
     tiny_act_checkpoint(tmp_path / "act")

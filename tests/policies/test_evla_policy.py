@@ -122,8 +122,8 @@ def test_the_padded_steps_do_not_count():
 def test_augmentation_and_the_events_stage_train():
     policy = make(tiny("adapter", augment=True, train_stage="events"))
     policy.train()
-    frozen = {n for n, p in policy.named_parameters() if not p.requires_grad}
-    assert frozen and all(n.startswith("model.encoder.vit.") for n in frozen)
+    trainable = {n for n, p in policy.named_parameters() if p.requires_grad}
+    assert trainable and all(n.startswith(("model.encoder.event_blocks.", "model.encoder.fuse.")) for n in trainable)
     loss, info = policy.forward(batch_for(policy.config))
     loss.backward()
     assert 0.0 <= info["augmented"] <= 1.0 and "image_dropped" in info
@@ -292,15 +292,6 @@ def test_a_bad_batch_is_named():
 def test_a_bad_config_names_the_field(changes, message):
     with pytest.raises(ValueError, match=message):
         EvlaConfig(**{**TINY, **changes})
-
-
-def test_the_model_keys_are_the_dataset_keys():
-    from evla_sim.data.features import EVENT_FRAME_KEY as DATA_EVENTS
-    from evla_sim.data.features import IMAGE_KEY as DATA_IMAGE
-    from evla_sim.data.features import STATE_KEY as DATA_STATE
-
-    assert (IMAGE_KEY, EVENT_FRAME_KEY, STATE_KEY) == (DATA_IMAGE, DATA_EVENTS, DATA_STATE)
-    assert OVERLAY_KEY.startswith("observation.images.")
 
 
 # --- images -----------------------------------------------------------------------------------

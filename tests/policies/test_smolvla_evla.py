@@ -13,8 +13,8 @@ pytest.importorskip("lerobot")
 
 import evla_sim  # noqa: F401  (registers EVLA/*)
 from evla_sim.events import EventFrameSpec
+from evla_sim.features import EVENT_FRAME_KEY, IMAGE_KEY, OVERLAY_KEY, STATE_KEY
 from evla_sim.policies import load_recipe, make_policy
-from evla_sim.policies.evla.configuration_evla import EVENT_FRAME_KEY, IMAGE_KEY, OVERLAY_KEY, STATE_KEY
 from evla_sim.policies.lerobot_checkpoint import load_lerobot_checkpoint
 from evla_sim.policies.smolvla_evla import SmolVLAEvlaConfig, SmolVLAEvlaPolicy
 from evla_sim.policies.smolvla_evla.modeling_smolvla_evla import SiglipEventAdapter

@@ -27,7 +27,19 @@ from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.optim.optimizers import AdamWConfig
 
 from evla_sim.events.spec import EventFrameSpec
-from evla_sim.robot import MOTOR_NAMES
+
+# The model's input keys: evla-sim's one vocabulary. The overlay image is built from the raw
+# events (EventFrameBuilder.overlay) by the env adapter and, at training time, from the
+# dataset's raw-event side files.
+from evla_sim.features import (  # noqa: F401  (re-exported for the family's modules)
+    ACTION_KEY,
+    DARK_IMAGE_KEY,
+    EVENT_FRAME_KEY,
+    IMAGE_KEY,
+    OVERLAY_KEY,
+    STATE_KEY,
+)
+from evla_sim.policies.inputs import ACTION_DIM, STATE_DIM, image_keys_for
 
 FUSIONS = ("image", "overlay", "adapter", "events")
 PATCH_EMBEDS = ("conv_stem", "linear")
@@ -36,23 +48,6 @@ ENCODERS = ("vit", "cnn")
 ENHANCEMENTS = (None, "gamma", "clahe", "retinex")
 TRAIN_STAGES = ("joint", "events")
 
-# The model's input keys. The APS and event-frame keys equal evla-record's dataset features
-# (evla_sim.data.features.IMAGE_KEY / EVENT_FRAME_KEY; the policies layer may not import
-# evla_sim.data, so tests/policies checks they agree). The overlay image is built from the raw
-# events (EventFrameBuilder.overlay) by the env adapter and, at training time, from the dataset's
-# raw-event side files.
-IMAGE_KEY = "observation.images.wrist"
-EVENT_FRAME_KEY = "observation.images.wrist_events"
-OVERLAY_KEY = "observation.images.wrist_overlay"
-DARK_IMAGE_KEY = "observation.images.wrist_dark"
-"""Training only, optional: the APS frame relit to low light (the training cache's), which the
-adapter's image dropout puts in place of the frame; never a model input of its own."""
-STATE_KEY = "observation.state"
-ACTION_KEY = "action"
-
-STATE_DIM = ACTION_DIM = len(MOTOR_NAMES)
-"""6: the SO100's five arm joints and gripper, LeRobot units (degrees about mid-range, 0-100)."""
-
 
 def _is_int(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
@@ -60,16 +55,6 @@ def _is_int(value) -> bool:
 
 def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def image_keys_for(fusion: str) -> tuple[str, ...]:
-    """The image inputs a fusion mode reads, in the order the model uses them."""
-    return {
-        "image": (IMAGE_KEY,),
-        "overlay": (OVERLAY_KEY,),
-        "adapter": (IMAGE_KEY, EVENT_FRAME_KEY),
-        "events": (EVENT_FRAME_KEY,),
-    }[fusion]
 
 
 def evenly_spaced_depths(depth: int, count: int) -> list[int]:

@@ -28,30 +28,12 @@ import numpy as np
 import torch
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
 
-from evla_sim.policies.evla.configuration_evla import (
-    EVENT_FRAME_KEY,
-    IMAGE_KEY,
-    OVERLAY_KEY,
-    STATE_DIM,
-    STATE_KEY,
-    EvlaConfig,
-)
+from evla_sim.features import IMAGE_KEY, OBSERVATION_FIELD, STATE_KEY
+from evla_sim.policies.evla.configuration_evla import EvlaConfig
 from evla_sim.policies.evla.enhance import enhance
 from evla_sim.policies.evla.modeling_evla import EvlaPolicy
-
-OBS_KEY_OF = {IMAGE_KEY: "image", EVENT_FRAME_KEY: "event_frame", OVERLAY_KEY: "overlay"}
-"""Which observation field feeds each model image input."""
-
-
-def _frame(obs: Mapping[str, Any], name: str, like: tuple[int, ...] | None) -> np.ndarray:
-    if name not in obs:
-        raise ValueError(f"the observation lacks {name!r} (keys: {sorted(obs)})")
-    a = np.asarray(obs[name])
-    if a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8:
-        raise ValueError(f"observation {name!r} must be an (H, W, 3) uint8 frame; got shape {a.shape} dtype {a.dtype}")
-    if like is not None and a.shape != like:
-        raise ValueError(f"observation {name!r} has shape {a.shape} but the APS image has {like}")
-    return a
+from evla_sim.policies.lerobot_checkpoint import load_processors
+from evla_sim.policies.observation import observation_frame, observation_state, to_tensor
 
 
 def resize_frame(frame: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -60,11 +42,6 @@ def resize_frame(frame: np.ndarray, height: int, width: int) -> np.ndarray:
     if frame.shape[:2] == (height, width):
         return frame
     return cv2.resize(np.ascontiguousarray(frame), (width, height), interpolation=cv2.INTER_AREA)
-
-
-def to_tensor(frame: np.ndarray) -> torch.Tensor:
-    """(H, W, 3) uint8 -> (3, H, W) float32 in [0, 1]."""
-    return torch.from_numpy(np.ascontiguousarray(frame.transpose(2, 0, 1))).float().div_(255.0)
 
 
 def observation_to_model_input(obs: Mapping[str, Any], config: EvlaConfig) -> dict[str, torch.Tensor]:
@@ -85,19 +62,15 @@ def observation_to_model_input(obs: Mapping[str, Any], config: EvlaConfig) -> di
     """
     if not isinstance(obs, Mapping):
         raise ValueError(f"the observation must be a dict; got {type(obs).__name__}")
-    image_shape = _frame(obs, "image", None).shape if "image" in obs or IMAGE_KEY in config.image_keys else None
+    image_shape = observation_frame(obs, "image").shape if "image" in obs or IMAGE_KEY in config.image_keys else None
     out: dict[str, torch.Tensor] = {}
     for key in config.image_keys:
-        frame = resize_frame(_frame(obs, OBS_KEY_OF[key], image_shape), config.image_height, config.image_width)
+        frame = observation_frame(obs, OBSERVATION_FIELD[key], image_shape)
+        frame = resize_frame(frame, config.image_height, config.image_width)
         if key == IMAGE_KEY:
             frame = enhance(frame, config)
         out[key] = to_tensor(frame)
-    if "state" not in obs:
-        raise ValueError(f"the observation lacks 'state' (keys: {sorted(obs)})")
-    state = np.asarray(obs["state"], dtype=np.float32)
-    if state.shape != (STATE_DIM,):
-        raise ValueError(f"observation 'state' must have shape ({STATE_DIM},); got {state.shape}")
-    out[STATE_KEY] = torch.from_numpy(state.copy())
+    out[STATE_KEY] = observation_state(obs)
     return out
 
 
@@ -136,6 +109,4 @@ def load_evla_checkpoint(directory: str | Path, device: str | None = None):
     if device is not None:  # e.g. a checkpoint trained on CUDA, scored on a CPU-only machine
         policy.config.device = device
         policy.to(device)
-    from evla_sim.policies.lerobot_checkpoint import load_processors
-
     return (policy, *load_processors(directory, policy.config.device))

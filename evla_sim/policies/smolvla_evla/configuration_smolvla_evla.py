@@ -33,14 +33,8 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.smolvla.configuration_smolvla import SmolVLAConfig
 
 from evla_sim.events.spec import EventFrameSpec
-from evla_sim.policies.evla.configuration_evla import (
-    ACTION_DIM,
-    ACTION_KEY,
-    EVENT_FRAME_KEY,
-    STATE_DIM,
-    STATE_KEY,
-    image_keys_for,
-)
+from evla_sim.features import ACTION_KEY, EVENT_FRAME_KEY, STATE_KEY
+from evla_sim.policies.inputs import ACTION_DIM, STATE_DIM, image_keys_for
 
 FUSIONS = ("image", "overlay", "adapter")
 TRAIN_STAGES = ("events", "joint")

@@ -14,7 +14,7 @@ SigLIP vision tower, ``model.vlm_with_expert.vlm.model.vision_model``:
   parameters stay frozen, and the adapter still gets gradients through the frozen layers.
 
 The adapter's blocks and Fuse modules are the small family's
-(:func:`evla_sim.policies.evla.encoder.event_adapter_modules`). The event frame fuses into the
+(:func:`evla_sim.policies.event_adapter.event_adapter_modules`). The event frame fuses into the
 first camera image only (the APS frame; ``config.image_features`` never lists the event frame,
 so it is no VLM token stream of its own). While training, each sample's APS frame is replaced by
 a black frame with probability ``image_dropout`` (before SigLIP; the event frame is kept).
@@ -29,8 +29,8 @@ import torch
 from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy, resize_with_pad
 from torch import Tensor, nn
 
-from evla_sim.policies.evla.configuration_evla import EVENT_FRAME_KEY, IMAGE_KEY
-from evla_sim.policies.evla.encoder import event_adapter_modules
+from evla_sim.features import EVENT_FRAME_KEY, IMAGE_KEY
+from evla_sim.policies.event_adapter import event_adapter_modules
 from evla_sim.policies.smolvla_evla.configuration_smolvla_evla import SmolVLAEvlaConfig
 
 

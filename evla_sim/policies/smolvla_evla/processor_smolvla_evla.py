@@ -13,12 +13,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
-import torch
 from lerobot.policies.smolvla.processor_smolvla import make_smolvla_pre_post_processors
 
-from evla_sim.policies.evla.configuration_evla import STATE_DIM, STATE_KEY
-from evla_sim.policies.evla.processor_evla import OBS_KEY_OF, to_tensor
+from evla_sim.features import OBSERVATION_FIELD, STATE_KEY
+from evla_sim.policies.observation import observation_frame, observation_state, to_tensor
 
 
 def make_smolvla_evla_pre_post_processors(config, dataset_stats=None):
@@ -34,18 +32,9 @@ def observation_to_smolvla_input(obs: Mapping[str, Any], config) -> dict[str, An
     Raises:
         ValueError: naming a missing field or a wrong shape or dtype.
     """
-    out: dict[str, Any] = {}
-    for key in config.model_image_keys:
-        name = OBS_KEY_OF[key]
-        if name not in obs:
-            raise ValueError(f"the observation lacks {name!r} (keys: {sorted(obs)})")
-        frame = np.asarray(obs[name])
-        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-            raise ValueError(f"observation {name!r} must be an (H, W, 3) uint8 frame; got {frame.shape} {frame.dtype}")
-        out[key] = to_tensor(frame)
-    state = np.asarray(obs.get("state"), dtype=np.float32)
-    if state.shape != (STATE_DIM,):
-        raise ValueError(f"observation 'state' must have shape ({STATE_DIM},); got {state.shape}")
-    out[STATE_KEY] = torch.from_numpy(state.copy())
+    out: dict[str, Any] = {
+        key: to_tensor(observation_frame(obs, OBSERVATION_FIELD[key])) for key in config.model_image_keys
+    }
+    out[STATE_KEY] = observation_state(obs)
     out["task"] = str(obs.get("task", ""))
     return out

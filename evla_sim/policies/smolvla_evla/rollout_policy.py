@@ -1,7 +1,7 @@
 """A :class:`~evla_sim.policies.smolvla_evla.SmolVLAEvlaPolicy` as an
 :class:`evla_sim.rollout.Policy`, and the recipe factory :func:`make_smolvla_evla_policy`.
 
-The small family's adapter (:class:`~evla_sim.policies.evla.rollout_policy.EvlaRolloutPolicy`:
+The shared chunked adapter (:class:`~evla_sim.policies.chunked_rollout.ChunkedRolloutPolicy`:
 action queue, overlay built from the raw events with the env's clock) with SmolVLA's input:
 :func:`~evla_sim.policies.smolvla_evla.processor_smolvla_evla.observation_to_smolvla_input`
 (frames at the camera's size plus the task string, tokenised by the pre-processor).
@@ -11,10 +11,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import torch
-
 from evla_sim.events.spec import EventFrameSpec
-from evla_sim.policies.evla.rollout_policy import EvlaRolloutPolicy
+from evla_sim.policies.chunked_rollout import ChunkedRolloutPolicy, seeded, untrained_config_fields
+from evla_sim.policies.lerobot_checkpoint import load_lerobot_checkpoint
 from evla_sim.policies.smolvla_evla.configuration_smolvla_evla import SmolVLAEvlaConfig
 from evla_sim.policies.smolvla_evla.modeling_smolvla_evla import SmolVLAEvlaPolicy
 from evla_sim.policies.smolvla_evla.processor_smolvla_evla import (
@@ -23,8 +22,8 @@ from evla_sim.policies.smolvla_evla.processor_smolvla_evla import (
 )
 
 
-class SmolVLAEvlaRolloutPolicy(EvlaRolloutPolicy):
-    """:class:`EvlaRolloutPolicy` with SmolVLA's model input (module docstring)."""
+class SmolVLAEvlaRolloutPolicy(ChunkedRolloutPolicy):
+    """:class:`ChunkedRolloutPolicy` with SmolVLA's model input (module docstring)."""
 
     def model_input(self, obs: dict[str, Any]) -> dict[str, Any]:
         return observation_to_smolvla_input(obs, self.policy.config)
@@ -47,28 +46,13 @@ def make_smolvla_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint
     """
     cfg = env.unwrapped.sensor_config
     if checkpoint is not None:
-        from evla_sim.policies.lerobot_checkpoint import load_lerobot_checkpoint
-
         extra = sorted(set(options) - {"device"})
         if extra:
             raise ValueError(f"make_smolvla_evla_policy with a checkpoint takes only 'device'; got {extra}")
         policy, pre, post = load_lerobot_checkpoint(checkpoint, device=options.get("device"))
     else:
-        options = dict(options)
-        random_weights = options.pop("random_weights", True)
-        if random_weights is not True:
-            raise ValueError(
-                "make_smolvla_evla_policy without a checkpoint builds an untrained policy (random weights): "
-                f"random_weights must be True, or give a checkpoint; got random_weights={random_weights!r}"
-            )
-        options.setdefault("fusion", "image" if event_frame is None else "adapter")
-        if event_frame is not None:
-            options.setdefault("event_frame", event_frame.to_dict())
-        options.setdefault("device", "cpu")
-        config = SmolVLAEvlaConfig(**options)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(config.seed)
-            policy = SmolVLAEvlaPolicy(config)
+        config = SmolVLAEvlaConfig(**untrained_config_fields("make_smolvla_evla_policy", options, event_frame))
+        policy = seeded(SmolVLAEvlaPolicy, config)
         pre, post = make_smolvla_evla_pre_post_processors(config, dataset_stats=None)
     return SmolVLAEvlaRolloutPolicy(
         policy, pre, post, event_frame, sensor=(cfg.height, cfg.width, cfg.bayer), clock=lambda: env.unwrapped.time_us

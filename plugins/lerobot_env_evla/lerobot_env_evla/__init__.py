@@ -24,6 +24,7 @@ from lerobot.envs.configs import EnvConfig
 
 import evla_sim  # noqa: F401  (registers EVLA/*)
 from evla_sim.events.spec import EventFrameSpec
+from evla_sim.features import ACTION_KEY, EVENT_FRAME_KEY, IMAGE_KEY, STATE_KEY
 
 PACKAGE = "lerobot_env_evla"
 TASKS = ("PickPlace-v0", "Sorting-v0", "Stacking-v0")
@@ -80,13 +81,13 @@ class EvlaEnvConfig(EnvConfig):
             "pixels/wrist": image,
         }
         self.features_map = {
-            "action": "action",
-            "agent_pos": "observation.state",
-            "pixels/wrist": "observation.images.wrist",
+            "action": ACTION_KEY,
+            "agent_pos": STATE_KEY,
+            "pixels/wrist": IMAGE_KEY,
         }
         if self.events:
             self.features["pixels/wrist_events"] = image
-            self.features_map["pixels/wrist_events"] = "observation.images.wrist_events"
+            self.features_map["pixels/wrist_events"] = EVENT_FRAME_KEY
 
     def event_spec(self) -> EventFrameSpec:
         return EventFrameSpec(
