@@ -36,7 +36,7 @@ import numpy as np
 import evla_sim  # noqa: F401  (registers EVLA/*)
 from evla_sim.policies.recipes import load_recipe, make_policy
 from evla_sim.provenance import run_context
-from evla_sim.rollout import RolloutObserver, frame_builder, policy_input, run_episode
+from evla_sim.rollout import EventWindowView, RolloutObserver, frame_builder, policy_input, run_episode
 
 DEFAULT_POLICIES = ("image_only", "image_augment", "image_enhance", "overlay", "adapter")
 DEFAULT_LUX = (200, 75, 40, 30, 25, 20, 10)
@@ -70,8 +70,8 @@ class ActionErrorProbe(RolloutObserver):
         self.picked.append(bool(step.info["stages"].get("picked", False)))
         for name, policy in self.policies.items():
             builder = self.builders[name]
-            frame = None if builder is None else builder.frame(self._t_us)
-            predicted = policy(policy_input(obs, step.task, frame))
+            window = None if builder is None else EventWindowView(builder, int(self._t_us))
+            predicted = policy(policy_input(obs, step.task, None if window is None else window.frame(), window))
             self.errors[name].append(np.abs(np.asarray(predicted, np.float64) - np.asarray(action, np.float64)))
 
     def on_step(self, step) -> None:

@@ -12,9 +12,11 @@ recordings) all run episodes through :func:`run_episode`; what differs is the li
 What the policy is given at each control step (:func:`policy_input`): the env's observation
 (``image``, ``events``, ``state``), the language instruction as ``task``, and, when the policy
 names an :class:`~evla_sim.events.EventFrameSpec`, ``event_frame``: that spec's frame at the
-step's time, (H, W, 3) uint8, built by one :class:`~evla_sim.events.EventFrameBuilder` from
-the episode's events. Observers receive the same frame, so a dataset stores, and a Rerun
-recording shows, exactly what the policy saw.
+step's time, (H, W, 3) uint8, and ``event_window``: the :class:`EventWindowView` of the step
+(the window's raw events, and the overlay of Eqs. 4-5 on demand). Both come from the episode's
+one :class:`~evla_sim.events.EventFrameBuilder`, which this loop owns: no policy or observer
+keeps a window of its own. Observers receive the same frame and view, so a dataset stores, and
+a Rerun recording shows, exactly what the policy saw.
 
 The env must be an EVLA/* env (or wrap one): ``env.unwrapped`` exposes ``sensor_config``
 (``width``, ``height``, ``bayer``) and ``task`` (the instruction), and ``info`` carries
@@ -81,13 +83,39 @@ def check_policy(policy) -> None:
 
 
 @dataclass(frozen=True)
+class EventWindowView:
+    """The episode's event window at one step's time ``t_us`` (microseconds), read-only: the
+    source of every event input of that step. ``spec`` is the resolved spec of the window."""
+
+    builder: EventFrameBuilder = field(repr=False)
+    t_us: int
+
+    @property
+    def spec(self) -> EventFrameSpec:
+        return self.builder.spec
+
+    def events(self) -> np.ndarray:
+        """The raw events of the window (the event dtype, time order)."""
+        return self.builder.window_events(self.t_us)
+
+    def frame(self) -> np.ndarray:
+        """The spec's event frame, (H, W, 3) uint8."""
+        return self.builder.frame(self.t_us)
+
+    def overlay(self, image: np.ndarray) -> np.ndarray:
+        """The window's events painted over ``image`` (overlay fusion, Eqs. 4-5), (H, W, 3) uint8."""
+        return self.builder.overlay(image, self.t_us)
+
+
+@dataclass(frozen=True)
 class StepView:
     """One moment of an episode, as observers see it.
 
     ``index``: control steps since the reset (0 at the reset). ``obs`` and ``info``: what the env
     returned. ``task``: the episode's instruction. ``event_frame``: the event frame at this step
     ((H, W, 3) uint8) or None. ``action``: the action whose step led here (None at the reset);
-    ``reward``: that step's.
+    ``reward``: that step's. ``window``: the step's :class:`EventWindowView` (None when the
+    rollout builds no event frame).
     """
 
     index: int
@@ -99,6 +127,7 @@ class StepView:
     reward: float = 0.0
     terminated: bool = False
     truncated: bool = False
+    window: EventWindowView | None = None
 
 
 @dataclass(frozen=True)
@@ -140,13 +169,16 @@ class RolloutObserver:
         """After the last step."""
 
 
-def policy_input(obs: dict, task: str, event_frame: np.ndarray | None) -> dict:
+def policy_input(obs: dict, task: str, event_frame: np.ndarray | None, window: EventWindowView | None = None) -> dict:
     """The dict a policy is called with: the env's observation plus ``task`` (the instruction)
-    and, when the policy reads one, ``event_frame``. The env's arrays are not copied."""
+    and, when the policy reads events, ``event_frame`` and ``event_window`` (the step's
+    :class:`EventWindowView`). The env's arrays are not copied."""
     out = dict(obs)
     out["task"] = task
     if event_frame is not None:
         out["event_frame"] = event_frame
+    if window is not None:
+        out["event_window"] = window
     return out
 
 
@@ -208,12 +240,13 @@ def run_episode(
     obs, info = env.reset(seed=seed, options=dict(options or {}))
     policy.reset()
     task = str(env.unwrapped.task)
-    frame = None
+    frame = window = None
     if builder is not None:
         builder.reset()
         builder.append(obs["events"])
-        frame = builder.frame(info["t_us"])
-    view = StepView(0, obs, info, task, frame)
+        window = EventWindowView(builder, int(info["t_us"]))
+        frame = window.frame()
+    view = StepView(0, obs, info, task, frame, window=window)
     for o in observers:
         o.on_reset(view)
 
@@ -223,7 +256,7 @@ def run_episode(
         if max_steps is not None and steps >= max_steps:
             end = "max steps"
             break
-        action = policy(policy_input(obs, task, frame if reads_frame else None))
+        action = policy(policy_input(obs, task, *((frame, window) if reads_frame else (None, None))))
         for o in observers:
             o.on_action(view, action)
         obs, reward, terminated, truncated, info = env.step(action)
@@ -231,8 +264,9 @@ def run_episode(
         events += int(obs["events"].size)
         if builder is not None:
             builder.append(obs["events"])
-            frame = builder.frame(info["t_us"])
-        view = StepView(steps, obs, info, task, frame, action, float(reward), bool(terminated), bool(truncated))
+            window = EventWindowView(builder, int(info["t_us"]))
+            frame = window.frame()
+        view = StepView(steps, obs, info, task, frame, action, float(reward), bool(terminated), bool(truncated), window)
         for o in observers:
             o.on_step(view)
         done_for = done_for + 1 if policy.done else 0

@@ -56,7 +56,7 @@ def time_recipe(name: str, cfg: PolicyBenchConfig = PolicyBenchConfig()) -> dict
     import evla_sim  # noqa: F401  (registers EVLA/*)
     from evla_sim.experts import for_env
     from evla_sim.policies.recipes import load_recipe, make_policy
-    from evla_sim.rollout import frame_builder, policy_input
+    from evla_sim.rollout import EventWindowView, frame_builder, policy_input
 
     recipe = load_recipe(name)
     previous = torch.get_num_threads()
@@ -75,8 +75,8 @@ def time_recipe(name: str, cfg: PolicyBenchConfig = PolicyBenchConfig()) -> dict
         for step in range(cfg.steps):
             if builder is not None:
                 builder.append(obs["events"])
-            frame = None if builder is None else builder.frame(int(info["t_us"]))
-            view = policy_input(obs, env.unwrapped.task, frame)
+            window = None if builder is None else EventWindowView(builder, int(info["t_us"]))
+            view = policy_input(obs, env.unwrapped.task, None if window is None else window.frame(), window)
             policy.replan()  # an empty queue: this call predicts a chunk
             t0 = time.perf_counter()
             policy(view)

@@ -7,22 +7,20 @@ Per control step: the observation (``run_episode``'s :func:`~evla_sim.rollout.po
 (unnormalise) -> float32 (6,) joint targets in LeRobot SO100 units.
 
 Overlay fusion (Eqs. 4-5) needs the raw events of the window, not the event representation:
-this adapter keeps its own :class:`~evla_sim.events.EventFrameBuilder` for the policy's spec,
-appends every step's ``obs["events"]`` (it is called once per observation, as ``run_episode``
-calls it) and puts ``EventFrameBuilder.overlay(obs["image"], t_us)`` in ``obs["overlay"]``, with
-``t_us`` the env's clock (``env.unwrapped.time_us``, the ``info["t_us"]`` of the step). Training
-builds the same image from a dataset's raw-event side file through the same builder.
+the adapter puts ``obs["event_window"].overlay(obs["image"])`` in ``obs["overlay"]``, from the
+episode's one event window that :func:`~evla_sim.rollout.run_episode` owns
+(:class:`~evla_sim.rollout.EventWindowView`). Training builds the same image from a dataset's
+raw-event side file through the same :class:`~evla_sim.events.EventFrameBuilder`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
 
-from evla_sim.events.spec import EventFrameBuilder, EventFrameSpec
+from evla_sim.events.spec import EventFrameSpec
 from evla_sim.features import ACTION_KEY
 
 
@@ -36,8 +34,6 @@ class ChunkedRolloutPolicy:
         event_frame: the spec of the event input to read (None exactly for ``fusion="image"``);
             may differ from the checkpoint's (a benchmark variant changes the window or the
             representation).
-        sensor: (height, width, bayer) of the camera; needed for overlay fusion.
-        clock: returns the current time in microseconds; needed for overlay fusion.
     """
 
     done = False
@@ -48,8 +44,6 @@ class ChunkedRolloutPolicy:
         preprocessor,
         postprocessor,
         event_frame: EventFrameSpec | None,
-        sensor: tuple[int, int, bool] | None = None,
-        clock: Callable[[], int] | None = None,
     ):
         fusion = policy.config.fusion
         if (event_frame is None) != (fusion == "image"):
@@ -59,26 +53,18 @@ class ChunkedRolloutPolicy:
             )
         self.policy, self.preprocessor, self.postprocessor = policy, preprocessor, postprocessor
         self.event_frame = event_frame
-        self._overlay = None
-        if fusion == "overlay":
-            if sensor is None or clock is None:
-                raise ValueError("overlay fusion needs the sensor (height, width, bayer) and the env clock")
-            self._overlay = EventFrameBuilder(event_frame, *sensor)
-            self._clock = clock
         self.policy.eval()
         self.reset()
 
     def reset(self) -> None:
         self.policy.reset()
-        if self._overlay is not None:
-            self._overlay.reset()
 
     @property
     def queued_actions(self) -> int:
         return self.policy.queued_actions
 
     def replan(self) -> None:
-        """Drop the queued actions (the event window is kept): the next call predicts a new chunk."""
+        """Drop the queued actions: the next call predicts a new chunk."""
         self.policy.reset()
 
     @property
@@ -95,14 +81,16 @@ class ChunkedRolloutPolicy:
         raise NotImplementedError
 
     def __call__(self, obs: dict[str, Any]) -> np.ndarray:
-        if self._overlay is not None:
-            if "events" not in obs:
-                raise ValueError(f"overlay fusion needs the observation's 'events' (keys: {sorted(obs)})")
-            self._overlay.append(obs["events"])
         if self.policy.queued_actions == 0:
-            if self._overlay is not None:
+            if self.fusion == "overlay":
+                window = obs.get("event_window")
+                if window is None:
+                    raise ValueError(
+                        "overlay fusion paints the step's event window over the APS frame: the observation needs "
+                        f"'event_window' (evla_sim.rollout.run_episode gives it; keys: {sorted(obs)})"
+                    )
                 obs = dict(obs)
-                obs["overlay"] = self._overlay.overlay(np.asarray(obs["image"]), int(self._clock()))
+                obs["overlay"] = window.overlay(np.asarray(obs["image"]))
             batch = self.preprocessor(self.model_input(obs))
             action = self.postprocessor(self.policy.select_action(batch))
         else:

@@ -36,7 +36,7 @@ from evla_sim.policies.evla.processor_evla import (
     save_evla_checkpoint,
 )
 from evla_sim.policies.evla.rollout_policy import EvlaRolloutPolicy, make_evla_policy
-from evla_sim.rollout import RolloutObserver, check_policy, run_episode
+from evla_sim.rollout import EventWindowView, RolloutObserver, check_policy, run_episode
 
 FUSIONS = ("image", "overlay", "adapter", "events")
 TINY = {
@@ -395,8 +395,11 @@ def test_the_overlay_policy_sees_the_builders_overlay():
         for _ in range(5):  # n_action_steps=4: predicts at calls 0 and 4
             builder.append(obs["events"])
             expected, aps = builder.overlay(obs["image"], info["t_us"]), obs["image"]
-            policy({**obs, "task": "x"})
+            policy({**obs, "task": "x", "event_window": EventWindowView(builder, info["t_us"])})
             obs, _, _, _, info = env.step(obs["state"].copy())  # hold still
+        policy.reset()
+        with pytest.raises(ValueError, match="needs 'event_window'"):  # no window of its own to fall back on
+            policy({**obs, "task": "x"})
     finally:
         env.close()
     assert len(seen) == 2

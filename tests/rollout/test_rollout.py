@@ -80,7 +80,9 @@ def test_observers_and_policy_see_the_same_frames_in_order(env):
     assert [c[1] for c in actions] == list(range(12))
     for given, (_, _, frame) in zip(policy.inputs, actions):
         assert given["event_frame"] is frame  # one frame, built once, for the policy and the observers
-        assert given["task"] == env.unwrapped.task and set(given) == {"image", "events", "state", "task", "event_frame"}
+        assert given["task"] == env.unwrapped.task
+        assert set(given) == {"image", "events", "state", "task", "event_frame", "event_window"}
+        assert given["event_window"].spec == outcome.event_frame  # the rollout's one window
     assert outcome.event_frame == EventFrameSpec().resolve(bayer=True)
 
 

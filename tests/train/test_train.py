@@ -328,13 +328,9 @@ class _Spy:
 
         self.expert = for_env(env)
         pre, post = make_evla_pre_post_processors(config)
-        cfg = env.unwrapped.sensor_config
-        self.learned = EvlaRolloutPolicy(
-            EvlaPolicy(config), self._keep(pre), post, config.event_frame_spec,
-            sensor=(cfg.height, cfg.width, cfg.bayer), clock=lambda: env.unwrapped.time_us,
-        )  # fmt: skip
+        self.learned = EvlaRolloutPolicy(EvlaPolicy(config), self._keep(pre), post, config.event_frame_spec)
         self.event_frame = config.event_frame_spec
-        self.config, self.clock = config, lambda: env.unwrapped.time_us
+        self.config = config
         self.inputs: list[dict] = []
         self.events_only: list[torch.Tensor] = []
 
@@ -358,11 +354,10 @@ class _Spy:
     def __call__(self, obs):
         self.learned(obs)
         if self.config.fusion == "overlay":  # the model pixels that the events alone decide
-            builder, image = self.learned._overlay, np.asarray(obs["image"])
+            window, image = obs["event_window"], np.asarray(obs["image"])
             black, white = (
                 observation_to_model_input(
-                    {"overlay": builder.overlay(np.full_like(image, v), int(self.clock())), "state": obs["state"]},
-                    self.config,
+                    {"overlay": window.overlay(np.full_like(image, v)), "state": obs["state"]}, self.config
                 )[OVERLAY_KEY]
                 for v in (0, 255)
             )

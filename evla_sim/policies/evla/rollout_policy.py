@@ -36,7 +36,7 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
     ``factory(env=, event_frame=, **options)``; see :mod:`evla_sim.policies.recipes`).
 
     Args:
-        env: an EVLA/* env (its ``unwrapped.sensor_config`` and clock serve overlay fusion).
+        env: an EVLA/* env (unused: the policy's inputs come with each observation).
         event_frame: the spec of the event input (the recipe's, with a benchmark variant's
             changes); None for an image-only policy.
         checkpoint: a folder of :func:`~evla_sim.policies.evla.processor_evla.save_evla_checkpoint`;
@@ -52,7 +52,6 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
             defaults to ``"image"`` when ``event_frame`` is None and to ``"adapter"`` otherwise;
             ``event_frame`` of the config follows ``event_frame``.
     """
-    cfg = env.unwrapped.sensor_config
     if checkpoint is not None:
         extra = sorted(set(options) - set(CHECKPOINT_OPTIONS))
         if extra:
@@ -84,11 +83,4 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
         config = EvlaConfig(**untrained_config_fields("make_evla_policy", options, event_frame))
         policy = seeded(EvlaPolicy, config)
         pre, post = make_evla_pre_post_processors(config, dataset_stats=None)
-    return EvlaRolloutPolicy(
-        policy,
-        pre,
-        post,
-        event_frame,
-        sensor=(cfg.height, cfg.width, cfg.bayer),
-        clock=lambda: env.unwrapped.time_us,
-    )
+    return EvlaRolloutPolicy(policy, pre, post, event_frame)

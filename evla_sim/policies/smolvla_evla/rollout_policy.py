@@ -2,7 +2,7 @@
 :class:`evla_sim.rollout.Policy`, and the recipe factory :func:`make_smolvla_evla_policy`.
 
 The shared chunked adapter (:class:`~evla_sim.policies.chunked_rollout.ChunkedRolloutPolicy`:
-action queue, overlay built from the raw events with the env's clock) with SmolVLA's input:
+action queue, overlay from the rollout's event window) with SmolVLA's input:
 :func:`~evla_sim.policies.smolvla_evla.processor_smolvla_evla.observation_to_smolvla_input`
 (frames at the camera's size plus the task string, tokenised by the pre-processor).
 """
@@ -44,7 +44,6 @@ def make_smolvla_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint
         options: with a checkpoint only ``device``; without, ``random_weights`` (True, the
             default: the one allowed value) and :class:`SmolVLAEvlaConfig` fields.
     """
-    cfg = env.unwrapped.sensor_config
     if checkpoint is not None:
         extra = sorted(set(options) - {"device"})
         if extra:
@@ -54,6 +53,4 @@ def make_smolvla_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint
         config = SmolVLAEvlaConfig(**untrained_config_fields("make_smolvla_evla_policy", options, event_frame))
         policy = seeded(SmolVLAEvlaPolicy, config)
         pre, post = make_smolvla_evla_pre_post_processors(config, dataset_stats=None)
-    return SmolVLAEvlaRolloutPolicy(
-        policy, pre, post, event_frame, sensor=(cfg.height, cfg.width, cfg.bayer), clock=lambda: env.unwrapped.time_us
-    )
+    return SmolVLAEvlaRolloutPolicy(policy, pre, post, event_frame)
