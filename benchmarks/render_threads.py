@@ -35,7 +35,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import gymnasium as gym
 import numpy as np
 import evla_sim
-from evla_sim.bench.env_bench import sweep_action
+from evla_sim.bench.perf.env_bench import sweep_action
 from evla_sim.envs.tabletop import render_substeps
 from evla_sim.robot import CONTROL_DT_S
 from evla_sim.sim import so100

@@ -22,7 +22,7 @@ Usage::
     evla-bench sensors --quick              # shorter streams and fewer repeats (CI)
 
 Every ``--json`` result records its context (commit, package versions, CPU, MUJOCO_GL).
-``run`` checks all its arguments before any work starts (:func:`_check_run_args`): a bad value,
+``run`` checks all its arguments before any work starts (:func:`evla_sim.bench.run_command.check_run_args`): a bad value,
 recipe or checkpoint is one ``evla-bench run: error: ...`` naming the flag, exit status 2.
 ``sensors`` needs no rendering and finishes in well under a minute on two cores; ``expert``
 with the defaults (120 episodes) takes about 10-15 minutes on two cores, ``table1`` (160
@@ -32,378 +32,12 @@ episodes) about half an hour.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
 
-
-def _write_json_atomic(path: Path, payload: dict) -> None:
-    """Write JSON so that a kill never leaves a torn file (see ``evla_sim.records.write_atomic``)."""
-    from evla_sim.records import write_atomic
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, (json.dumps(payload, indent=2) + "\n").encode())
-
-
-def _sensors(args: argparse.Namespace) -> int:
-    from evla_sim.bench.sensor_bench import SensorBenchConfig, format_table, run
-
-    cfg = SensorBenchConfig(duration_s=0.3, speed_repeats=20) if args.quick else SensorBenchConfig()
-    result = run(cfg, progress=not args.no_progress)
-    print(format_table(result))
-    if args.json:
-        _write_json_atomic(Path(args.json), result)
-        print(f"\nwrote {args.json}")
-    return 0
-
-
-def _expert(args: argparse.Namespace) -> int:
-    """The scripted expert through the full env: ``run`` with one lux column per --lux value."""
-    from evla_sim.bench.presets import Condition, Preset
-    from evla_sim.bench.report import format_tables
-    from evla_sim.bench.run_sweep import run_sweep
-
-    preset = Preset(
-        "expert", "scripted expert", tuple(Condition(f"{lx:g} lux", lx) for lx in args.lux), tasks=tuple(args.task)
-    )
-    configs = None if args.seeds else _parse_configs(args.configs)
-    out = Path(args.out or "evla-runs/expert")
-    try:
-        result = run_sweep(
-            preset,
-            ["scripted_expert"],
-            out,
-            configs=configs,
-            random_spawns=args.seeds,
-            executor="pool",
-            workers=args.workers,
-            resume=args.resume,
-            progress=not args.no_progress,
-            rerun_dir=args.rerun,
-            rerun_failed_only=args.rerun_failed_only,
-        )
-    except (ValueError, ImportError) as err:  # ImportError: names the extra to install
-        print(f"evla-bench: error: {err}", file=sys.stderr)
-        return 2
-    what = f"{args.seeds} random spawns" if args.seeds else f"{len(configs)} fixed configurations"
-    print(f"scripted expert, {what}\n")
-    print(format_tables(result["tables"]))
-    print(
-        f"\n{result['episodes']} episodes, {result['failed']} failed; "
-        + (
-            f"{result['episodes_per_hour']:.0f} episodes/hour on {result['workers'] or os.cpu_count()} worker(s)"
-            if result["episodes_per_hour"]
-            else "nothing left to run"
-        )
-    )
-    print(f"wrote {out}/results.json, results.jsonl, results.csv, table.txt, heatmap.png")
-    if args.json:
-        _write_json_atomic(Path(args.json), result)
-        print(f"wrote {args.json}")
-    return 0 if result["failed"] == 0 else 1
-
-
-def _table1(args: argparse.Namespace) -> int:
-    """The sim's Tab. 1 from the committed policies: tables, the paper beside it, the files."""
-    from evla_sim.bench import table1
-    from evla_sim.bench.report import format_tables
-
-    out = Path(args.out or "evla-runs/table1")
-    try:
-        result = table1.run(
-            out,
-            lux=tuple(args.lux),
-            configs=_parse_configs(args.configs),
-            seeds=tuple(args.seeds),
-            max_episode_steps=args.max_episode_steps,
-            workers=args.workers,
-            resume=args.resume,
-            progress=not args.no_progress,
-        )
-    except (ValueError, ImportError) as err:  # ImportError: names the extra to install
-        print(f"evla-bench: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return _interrupted(out)
-    print(format_tables(result["tables"]))
-    print()
-    print(table1.paper_table(result, out))
-    rate = result["episodes_per_hour"]
-    print(
-        f"{result['episodes']} episodes ({result['episodes_this_invocation']} run now"
-        + (f", {rate:.0f} episodes/hour" if rate else "")
-        + f"); {result['failed']} failed"
-    )
-    print(f"heatmap: {out / 'heatmap.png'}")
-    print(f"results: {out}/ (results.json, results.jsonl, results.csv, table.txt)")
-    return 0 if result["failed"] == 0 else 1
-
-
-def _interrupted(out: Path) -> int:
-    """Ctrl-C during a sweep: say where its finished episodes are; exit status 130 (SIGINT)."""
-    print(
-        f"\nevla-bench: interrupted; the finished episodes are saved in {out}/results.jsonl "
-        "(rerun with --resume to go on)",
-        file=sys.stderr,
-    )
-    return 130
-
-
-def _parse_configs(text: str) -> list[int]:
-    if text == "all":
-        return list(range(10))
-    try:
-        return _config_list(text)
-    except ValueError as err:
-        raise SystemExit(f"evla-bench: error: {err}") from None
-
-
-def _config_list(text: str) -> list[int]:
-    """``--configs`` 0,3,7 as integers; ValueError naming the flag and ``text`` otherwise."""
-    try:
-        return [int(v) for v in text.split(",")]
-    except ValueError:
-        raise ValueError(f"--configs must be 'all' or comma-separated integers; got {text!r}") from None
-
-
-def _env(args: argparse.Namespace) -> int:
-    from evla_sim.bench import env_bench
-
-    result = env_bench.run(env_bench.EnvBenchConfig(lux=args.lux, steps=args.steps), progress=not args.no_progress)
-    print(env_bench.format_table(result))
-    if args.json:
-        _write_json_atomic(Path(args.json), result)
-        print(f"wrote {args.json}")
-    return 0
-
-
-class _UsageError(ValueError):
-    """A bad command-line value; :func:`main` prints it argparse-style
-    (``evla-bench run: error: ...``, with the usage) and exits with status 2."""
-
-
-def _check_run_args(args: argparse.Namespace) -> None:
-    """Check every argument of ``evla-bench run`` before any work starts, in one place:
-    the numbers (:func:`_check_run_numbers`), ``--preset`` and ``--lux``, ``--width``,
-    ``--height`` and ``--configs`` on one env of each task (:func:`_check_run_envs`), and every
-    ``--policy`` (:func:`_check_run_policies`: recipe, entry point, checkpoint config, variants'
-    event frames, the policy built once).
-
-    Raises:
-        _UsageError: naming the flag, the bad value and what is allowed.
-    """
-    _check_run_numbers(args)
-    preset = _run_preset(args)
-    _check_run_envs(args, preset)
-    _check_run_policies(args, preset)
-
-
-_RUN_MINIMUMS = (
-    ("--seeds", "seeds", 0, "reset seeds must be integers >= 0"),
-    ("--random", "random", 0, "the number of random spawns per cell must be >= 0 (0: the fixed configurations)"),
-    ("--workers", "workers", 1, "the number of worker processes must be >= 1 (leave it out for one per core)"),
-    ("--retries", "retries", 0, "the number of retries of a failed episode must be >= 0"),
-)
-"""``evla-bench run``'s integer flags: (flag, attribute, smallest allowed value, what is allowed)."""
-
-
-def _check_run_numbers(args: argparse.Namespace) -> None:
-    """``--configs`` syntax, no configuration or seed given twice, the integer flags of
-    :data:`_RUN_MINIMUMS`, and ``--rerun-failed-only`` only with ``--rerun``; _UsageError otherwise."""
-    try:
-        configs = [] if args.configs == "all" else _config_list(args.configs)
-    except ValueError as err:
-        raise _UsageError(str(err)) from None
-    for flag, values, shown in (
-        ("--configs", configs, args.configs),
-        ("--seeds", args.seeds, " ".join(map(str, args.seeds))),
-    ):
-        twice = [v for i, v in enumerate(values) if v in values[:i]]
-        if twice:
-            raise _UsageError(f"{flag} {shown}: {twice[0]} is given twice; give each once")
-    for flag, attribute, minimum, allowed in _RUN_MINIMUMS:
-        value = getattr(args, attribute)
-        for v in value if isinstance(value, list) else [value]:
-            if v is not None and v < minimum:
-                raise _UsageError(f"{flag} {v}: {allowed}")
-    if args.rerun_failed_only and args.rerun is None:
-        raise _UsageError("--rerun-failed-only keeps only some of --rerun's recordings: give --rerun DIR too")
-
-
-def _run_preset(args: argparse.Namespace):
-    """The preset of ``--preset``, cut to ``--lux``; _UsageError naming the flag otherwise."""
-    from evla_sim.bench.presets import get_preset
-
-    try:
-        preset = get_preset(args.preset)
-    except ValueError as err:
-        raise _UsageError(f"--preset {args.preset}: {err}") from None
-    if args.lux is None:
-        return preset
-    try:
-        return preset.with_lux(args.lux)
-    except ValueError as err:
-        raise _UsageError(f"--lux {' '.join(f'{x:g}' for x in args.lux)}: {err}") from None
-
-
-def _run_env_kwargs(args: argparse.Namespace) -> dict:
-    """The env arguments ``evla-bench run`` was given (``--width``, ``--height``, ``--max-episode-steps``)."""
-    return {
-        k: v
-        for k, v in (("width", args.width), ("height", args.height), ("max_episode_steps", args.max_episode_steps))
-        if v is not None
-    }
-
-
-def _make_run_env(args: argparse.Namespace, task: str):
-    """``task``'s env with the command's env arguments; the env's own checks judge them
-    (e.g. width and height must fit its offscreen framebuffer): _UsageError naming the flags."""
-    import gymnasium as gym
-
-    import evla_sim  # noqa: F401  (registers the ids)
-
-    try:
-        return gym.make(task, **_run_env_kwargs(args))
-    except ValueError as err:
-        given = [f"--{k} {v}" for k, v in (("width", args.width), ("height", args.height)) if v is not None]
-        flags = " ".join(given) or "the env arguments"
-        raise _UsageError(f"{flags}: {task} refuses {'them' if len(given) > 1 else 'it'}: {err}") from None
-
-
-def _check_run_envs(args: argparse.Namespace, preset) -> None:
-    """Make one env of each task (:func:`_make_run_env`: the env's own checks judge ``--width``
-    and ``--height``) and check ``--configs`` against the task's fixed configurations."""
-    configs = [] if args.configs == "all" else _config_list(args.configs)
-    for task in args.task or preset.tasks:
-        env = _make_run_env(args, task)
-        spec = getattr(env.unwrapped, "task_spec", None)  # another EVLA/ env may have none: it checks at reset
-        env.close()
-        n = None if spec is None else len(spec.fixed_configurations)
-        bad = [c for c in configs if n is not None and not 0 <= c < n]
-        if bad:
-            raise _UsageError(
-                f"--configs {args.configs}: {task} has {n} fixed configurations, 0-{n - 1} (or 'all'); "
-                f"got {', '.join(map(str, bad))}"
-            )
-
-
-def _check_run_policies(args: argparse.Namespace, preset) -> None:
-    """Load and check every ``--policy`` (:func:`evla_sim.policies.recipes.check_recipe`),
-    building each once on an env of the sweep's first task; _UsageError naming the policy and
-    its file otherwise."""
-    from evla_sim.policies.recipes import check_recipe, load_recipe
-
-    env = _make_run_env(args, (args.task or preset.tasks)[0])
-    try:
-        for name in args.policy:
-            try:
-                check_recipe(load_recipe(name), env, [v.event_frame for v in preset.variants])
-            except ValueError as err:  # the message names the file; the policy's name when that is other
-                raise _UsageError(f"--policy{'' if name in str(err) else ' ' + name}: {err}") from None
-    finally:
-        env.close()
-
-
-def _run(args: argparse.Namespace) -> int:
-    """``evla-bench run``, its arguments checked (:func:`_check_run_args`, called by :func:`main`)."""
-    from evla_sim.bench.report import format_tables
-    from evla_sim.bench.run_sweep import run_sweep
-
-    out = Path(args.out or f"evla-runs/{args.preset}")
-    try:
-        preset = _run_preset(args)
-        configs = None if args.configs == "all" else _config_list(args.configs)
-        env_kwargs = _run_env_kwargs(args)
-        result = run_sweep(
-            preset,
-            args.policy,
-            out,
-            tasks=args.task,
-            configs=configs,
-            seeds=args.seeds,
-            random_spawns=args.random,
-            env_kwargs=env_kwargs,
-            executor=args.executor,
-            workers=args.workers,
-            address=args.address,
-            retries=args.retries,
-            resume=args.resume,
-            progress=not args.no_progress,
-            rerun_dir=args.rerun,
-            rerun_failed_only=args.rerun_failed_only,
-        )
-    except (ValueError, ImportError) as err:  # ImportError: names the extra to install
-        print(f"evla-bench: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return _interrupted(out)
-    print(format_tables(result["tables"]))
-    for note in result["notes"]:
-        print(f"note: {note}")
-    rate = result["episodes_per_hour"]
-    print(
-        f"\n{result['episodes']} episodes ({result['episodes_this_invocation']} run now"
-        + (f", {rate:.0f} episodes/hour on {args.executor}" if rate else "")
-        + f"); {result['failed']} failed"
-    )
-    print(f"wrote {out}/results.json, results.csv, table.txt, heatmap.png")
-    return 0 if result["failed"] == 0 else 1
-
-
-def _pipeline(args: argparse.Namespace) -> int:
-    import signal
-
-    from evla_sim.bench.pipeline import Pipeline, PipelineError
-
-    pipeline = Pipeline(args.root, progress=not args.no_progress)
-    try:
-        if args.status:
-            rows = pipeline.status()
-            print(f"{'stage':<10}{'name':<22}{'status':<10}{'progress':<22}{'seconds':>9}")
-            for r in rows:
-                secs = "" if r["seconds"] is None else f"{r['seconds']:.0f}"
-                print(f"{r['stage']:<10}{r['name']:<22}{r['status']:<10}{r['progress']:<22}{secs:>9}")
-            return 0
-        signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the children on a kill too
-        pipeline.run(tuple(args.stage), args.only, jobs=args.jobs, workers=args.workers)
-    except (ValueError, ImportError, PipelineError) as err:
-        print(f"evla-bench: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(
-            "\nevla-bench pipeline: interrupted; finished episodes, checkpoints and stage times are saved "
-            "(the same command resumes)",
-            file=sys.stderr,
-        )
-        return 130
-    return 0
-
-
-def _compare(args: argparse.Namespace) -> int:
-    from evla_sim.bench import compare, compare_report
-
-    for option, target in (("--markdown", args.markdown), ("--json", args.json)):
-        if target and Path(target).is_dir():
-            print(f"evla-bench: error: {option} {target!r} is a directory; give a file path", file=sys.stderr)
-            return 2
-    try:
-        result = compare.compare_paths(args.new, args.baseline, args.threshold, args.alpha)
-    except ValueError as err:  # CompareInputError: names the path and the problem
-        print(f"evla-bench: error: {err}", file=sys.stderr)
-        return 2
-    code = compare.exit_code(result, args.fail_on_missing)
-    result["fail_on_missing"] = args.fail_on_missing
-    result["exit_code"] = code
-    print(compare_report.format_text(result, args.fail_on_missing))
-    if args.markdown:
-        Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.markdown).write_text(compare_report.format_markdown(result, args.fail_on_missing))
-        print(f"wrote {args.markdown}")
-    if args.json:
-        _write_json_atomic(Path(args.json), result)
-        print(f"wrote {args.json}")
-    return code
+from evla_sim.bench.commands import run_compare, run_env, run_expert, run_pipeline, run_sensors, run_speed, run_table1
+from evla_sim.bench.run_command import UsageError, check_run_args, run_sweep_command
 
 
 def _alpha(value: str) -> float:
@@ -414,52 +48,6 @@ def _alpha(value: str) -> float:
     if not 0 < alpha < 1:
         raise argparse.ArgumentTypeError(f"alpha must be in (0, 1); got {value!r}")
     return alpha
-
-
-def _speed(args: argparse.Namespace) -> int:
-    from evla_sim.bench import env_bench, policy_bench, sensor_bench
-
-    sensor = sensor_bench.speed_figures(sensor_bench.SensorBenchConfig(speed_repeats=30))
-    env = env_bench.run(env_bench.EnvBenchConfig(steps=args.steps), progress=not args.no_progress)
-    targets = sensor["targets_ms"]
-    rows = [
-        ("DVS, ms per frame pair", sensor["dvs_ms_per_pair"], sensor["naive"]["dvs_ms_per_pair"], "naive numpy DVS"),
-        ("APS, ms per frame", sensor["aps_ms_per_frame"], sensor["naive"]["aps_ms_per_frame"], "naive numpy APS"),
-        ("count window, ms", sensor["count_window_ms"], sensor["naive"]["count_window_ms"], "np.add.at count frame"),
-        ("env step, ms", 1e3 / env["pipeline_steps_per_s"], 1e3 / env["render_only_steps_per_s"], "rendering alone"),
-    ]
-    target_of = {
-        "DVS, ms per frame pair": f"<= {targets['dvs_ms_per_pair']:g} ms",
-        "APS, ms per frame": f"<= {targets['aps_ms_per_frame']:g} ms",
-        "count window, ms": f"<= {targets['count_window_ms']:g} ms",
-        "env step, ms": f"ratio <= {env['target_ratio']:g}",
-    }
-    print(f"{'figure':<26}{'evla-sim':>10}{'reference':>11}{'ratio':>8}  {'target':<14}reference is")
-    for label, ours, ref, what in rows:
-        print(f"{label:<26}{ours:>10.3f}{ref:>11.3f}{ours / ref:>8.2f}  {target_of[label]:<14}{what}")
-    print(f"renderer: {env['gl_renderer']} (LP_NUM_THREADS={env['lp_num_threads'] or 'unset'})")
-    policies = policy_bench.run(cfg=policy_bench.PolicyBenchConfig(threads=1))
-    if not policies:
-        print("policy inference: no learned policy recipe in policies/ (none names a checkpoint)")
-    for p in policies:
-        print(
-            f"policy inference, {p['recipe']} ({p['fusion']}, {p['parameters'] / 1e6:.2f} M parameters): "
-            f"{p['median_ms']:.1f} ms per chunk (p90 {p['p90_ms']:.1f}) on {p['threads']} thread; "
-            f"target <= {p['target_ms']:.0f} ms"
-        )
-    if args.json:
-        _write_json_atomic(
-            Path(args.json),
-            {
-                "benchmark": "speed",
-                "sensor": sensor,
-                "env": env,
-                "policies": policies,
-                "rows": [dict(zip(("figure", "ours", "reference", "reference_is"), r)) for r in rows],
-            },
-        )
-        print(f"wrote {args.json}")
-    return 0
 
 
 def _check_task(value: str) -> str:
@@ -516,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     sensors.add_argument("--json", metavar="FILE", help="also write the full result as JSON")
     sensors.add_argument("--quick", action="store_true", help="shorter streams, fewer repeats")
     sensors.add_argument("--no-progress", action="store_true", help="no progress bar")
-    sensors.set_defaults(func=_sensors)
+    sensors.set_defaults(func=run_sensors)
 
     table1 = sub.add_parser(
         "table1",
@@ -545,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     table1.add_argument("--resume", action="store_true", help="finish the run recorded in --out")
     table1.add_argument("--no-progress", action="store_true")
-    table1.set_defaults(func=_table1)
+    table1.set_defaults(func=run_table1)
 
     expert = sub.add_parser("expert", help="scripted expert through the full env: partial-credit table")
     expert.add_argument(
@@ -565,9 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
     expert.add_argument("--resume", action="store_true", help="finish the run recorded in --out")
     expert.add_argument("--no-progress", action="store_true")
     _add_rerun_arguments(expert)
-    expert.set_defaults(func=_expert)
+    expert.set_defaults(func=run_expert)
 
-    from evla_sim.bench.presets import PRESETS
+    from evla_sim.bench.sweeps.presets import PRESETS
 
     run = sub.add_parser("run", help="a sweep of the paper's conditions: tables, heatmap, JSON/CSV results")
     run.add_argument("--preset", default="main", help=f"one of: {', '.join(PRESETS)}")
@@ -601,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-progress", action="store_true")
     _add_rerun_arguments(run)
-    run.set_defaults(func=_run, check=_check_run_args, parser=run)
+    run.set_defaults(func=run_sweep_command, check=check_run_args, parser=run)
 
     compare = sub.add_parser(
         "compare",
@@ -631,16 +219,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--markdown", metavar="FILE", help="also write the table as Markdown (e.g. $GITHUB_STEP_SUMMARY)"
     )
     compare.add_argument("--json", metavar="FILE", help="also write the comparison as JSON")
-    compare.set_defaults(func=_compare)
+    compare.set_defaults(func=run_compare)
 
-    from evla_sim.bench.pipeline import STAGES
+    from evla_sim.bench.paper.pipeline import STAGES
 
     pipeline = sub.add_parser(
         "pipeline",
         help="the paper study, resumable: record -> train -> evaluate -> tables (in a source checkout)",
         description="Record the demonstrations, train and export the study's policies, run its sweeps into "
         "benchmarks/results/ and write the sim-vs-paper tables. Each stage skips what is done for the same "
-        "inputs and resumes what a kill interrupted; see evla_sim.bench.pipeline.",
+        "inputs and resumes what a kill interrupted; see evla_sim.bench.paper.pipeline.",
     )
     pipeline.add_argument("--stage", nargs="+", choices=STAGES, default=list(STAGES), help="default: all, in order")
     pipeline.add_argument(
@@ -651,20 +239,20 @@ def build_parser() -> argparse.ArgumentParser:
     pipeline.add_argument("--root", default=".", help="the source checkout (default: the current folder)")
     pipeline.add_argument("--status", action="store_true", help="print each stage's status and exit")
     pipeline.add_argument("--no-progress", action="store_true")
-    pipeline.set_defaults(func=_pipeline)
+    pipeline.set_defaults(func=run_pipeline)
 
     speed = sub.add_parser("speed", help="one table of speed figures, each as a ratio to its reference")
     speed.add_argument("--steps", type=int, default=300, help="env steps to time")
     speed.add_argument("--json", metavar="FILE")
     speed.add_argument("--no-progress", action="store_true")
-    speed.set_defaults(func=_speed)
+    speed.set_defaults(func=run_speed)
 
     env = sub.add_parser("env", help="env speed (full pipeline vs rendering alone) and memory")
     env.add_argument("--lux", type=_lux, default=20.0)
     env.add_argument("--steps", type=int, default=1000)
     env.add_argument("--json", metavar="FILE")
     env.add_argument("--no-progress", action="store_true")
-    env.set_defaults(func=_env)
+    env.set_defaults(func=run_env)
     return parser
 
 
@@ -676,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     if check is not None:
         try:
             check(args)
-        except _UsageError as err:
+        except UsageError as err:
             args.parser.error(str(err))  # "evla-bench run: error: ...", exit status 2
         except KeyboardInterrupt:
             print("\nevla-bench: interrupted while checking the arguments; nothing ran", file=sys.stderr)

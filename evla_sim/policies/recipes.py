@@ -20,7 +20,7 @@ Kinds (``"checkpoint"``: below): ``"scripted"`` is the task's privileged-state e
 names one, resolved against the recipe file's folder), which must return a Policy: the way to
 score your own policy with ``evla-bench`` without changing evla-sim. The module must be
 importable where the episodes run (installed, or on ``PYTHONPATH`` for the sweep's workers). A benchmark variant
-(:class:`~evla_sim.bench.presets.Variant`) changes fields of the recipe's event-frame spec.
+(:class:`~evla_sim.bench.sweeps.presets.Variant`) changes fields of the recipe's event-frame spec.
 
 Recipes are found by name in the folders of the ``EVLA_POLICY_PATH`` environment variable
 (``os.pathsep``-separated, searched first, in order) and then in evla-sim's own ``policies/``;

@@ -5,7 +5,7 @@ tests.bench.pipeline_study ROOT [STAGE ...]`` runs its pipeline (the kill test's
 import dataclasses
 import sys
 
-from evla_sim.bench import study
+from evla_sim.bench.paper import study
 
 TINY_CONFIG = {
     "image_height": 24, "image_width": 32, "vit_dim": 32, "vit_depth": 2, "vit_heads": 2, "patch_size": 8,
@@ -36,6 +36,6 @@ def with_steps(steps: int, execution: dict | None = None) -> study.Study:
 
 
 if __name__ == "__main__":
-    from evla_sim.bench.pipeline import STAGES, Pipeline
+    from evla_sim.bench.paper.pipeline import STAGES, Pipeline
 
     Pipeline(sys.argv[1], TINY_STUDY, progress=False).run(tuple(sys.argv[2:]) or STAGES, jobs=1, workers=1)

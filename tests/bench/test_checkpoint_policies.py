@@ -7,8 +7,8 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("timm")
 pytest.importorskip("lerobot")
 
-from evla_sim.bench.presets import Condition, Preset
-from evla_sim.bench.run_sweep import run_sweep
+from evla_sim.bench.sweeps.presets import Condition, Preset
+from evla_sim.bench.sweeps.run_sweep import run_sweep
 from evla_sim.policies import load_recipe
 
 SMALL = {"width": 86, "height": 64, "max_episode_steps": 3}

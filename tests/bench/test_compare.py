@@ -8,18 +8,18 @@ from pathlib import Path
 
 import pytest
 
-from evla_sim.bench import report
 from evla_sim.bench.cli import main
-from evla_sim.bench.presets import Condition, Preset
-from evla_sim.bench.run_sweep import run_sweep
-from evla_sim.bench.stats import MONTE_CARLO_RESAMPLES, permutation_test, sign_flip_test
+from evla_sim.bench.sweeps import report
+from evla_sim.bench.sweeps.presets import Condition, Preset
+from evla_sim.bench.sweeps.run_sweep import run_sweep
+from evla_sim.bench.sweeps.stats import MONTE_CARLO_RESAMPLES, permutation_test, sign_flip_test
 
 TASK = "EVLA/PickPlace-v0"
 REPO = Path(__file__).resolve().parents[2]
 
 
 def record(score=1.0, config=0, seed=0, condition="200 lux", policy="scripted_expert", variant="", task=TASK):
-    """A results row with the fields of :func:`evla_sim.bench.sweep.run_job`; ``score=None``: a failed episode."""
+    """A results row with the fields of :func:`evla_sim.bench.sweeps.sweep.run_job`; ``score=None``: a failed episode."""
     lux = float(condition.split()[0])
     job = {
         "task": task,

@@ -6,8 +6,8 @@ import json
 from pathlib import Path
 
 from evla_sim.bench.cli import main
-from evla_sim.bench.presets import get_preset
-from evla_sim.bench.run_sweep import run_sweep
+from evla_sim.bench.sweeps.presets import get_preset
+from evla_sim.bench.sweeps.run_sweep import run_sweep
 
 BASELINE = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "baselines" / "smoke_expert"
 

@@ -15,8 +15,9 @@ import numpy as np
 import psutil
 import pytest
 
-from evla_sim.bench import paper_comparison
-from evla_sim.bench.pipeline import STAMP, Layout, Pipeline, PipelineError, locked, read_stamp, write_stamp
+from evla_sim.bench.paper import paper_comparison
+from evla_sim.bench.paper.pipeline import Pipeline, PipelineError
+from evla_sim.bench.paper.stamps import STAMP, Layout, locked, read_stamp, write_stamp
 from tests.bench.pipeline_study import TINY_STUDY, with_steps
 
 REPO = Path(__file__).resolve().parents[2]
@@ -121,7 +122,7 @@ def test_the_pipeline_names_unknown_stages_and_names(tmp_path):
 def test_a_sweep_with_failed_episodes_stays_partial_and_its_resume_retries_them(tmp_path):
     """A failed episode would count as 0 in the tables, so the evaluation is not stamped done,
     the pipeline says so, and the next run retries exactly the failed episodes."""
-    from evla_sim.bench import study
+    from evla_sim.bench.paper import study
     from evla_sim.records import ResultsFile
 
     flag = tmp_path / "fail"
@@ -152,7 +153,7 @@ def test_the_tables_stage_reports_an_unfinished_sweep_as_partial(tmp_path):
     """An interrupted sweep's episodes so far reach its results.json (marked partial, the
     remaining episodes not invented) and the sim-vs-paper tables (marked partial); the stamp
     stays partial, so the next evaluate finishes the sweep."""
-    from evla_sim.bench import study
+    from evla_sim.bench.paper import study
     from evla_sim.records import ResultsFile
 
     (tmp_path / "policies").mkdir()
@@ -191,7 +192,8 @@ def test_the_tables_stage_reports_an_unfinished_sweep_as_partial(tmp_path):
 def test_an_interrupted_sweep_keeps_its_time_in_the_partial_stamp(tmp_path, monkeypatch):
     """Ctrl-C during a sweep leaves the stamp partial with the seconds that run spent, so the
     stage time the pipeline reports adds up over the runs that finish a sweep."""
-    from evla_sim.bench import run_sweep, study
+    from evla_sim.bench.paper import study
+    from evla_sim.bench.sweeps import run_sweep
 
     def interrupted(*args, **kwargs):
         time.sleep(0.2)
@@ -211,7 +213,7 @@ def test_an_interrupted_sweep_keeps_its_time_in_the_partial_stamp(tmp_path, monk
 
 
 def test_the_paper_study_names_known_presets_variants_and_policies(tmp_path):
-    from evla_sim.bench import study
+    from evla_sim.bench.paper import study
 
     pipeline = Pipeline(tmp_path, progress=False)
     trained = {p.name for p in study.POLICIES}
@@ -263,7 +265,7 @@ def test_the_representations_table_takes_the_count_row_from_the_lowlight_sweep(t
 
 
 def test_children_start_after_the_children_they_wait_for_and_are_skipped_when_those_fail(tmp_path):
-    from evla_sim.bench.pipeline import Child, run_children
+    from evla_sim.bench.paper.pipeline_processes import Child, run_children
 
     finished = []
 
@@ -289,7 +291,7 @@ def test_children_start_after_the_children_they_wait_for_and_are_skipped_when_th
 def test_a_warm_started_policy_trains_after_its_source_and_retrains_when_the_source_changes(tmp_path):
     import dataclasses
 
-    from evla_sim.bench import study
+    from evla_sim.bench.paper import study
     from tests.bench.pipeline_study import DATASET, POLICY
 
     follower = dataclasses.replace(POLICY, name="tiny_follower", steps=2, init_from=POLICY.name)

@@ -4,8 +4,8 @@ paper asks of the sensor (noise takes over in the slow phases between 4 and 2 lu
 import numpy as np
 import pytest
 
-from evla_sim.bench.expert_stream import SLOW_PHASES, record_expert_stream
-from evla_sim.bench.sensor_bench import SensorBenchConfig, format_episode_table, phase_rows
+from evla_sim.bench.perf.expert_stream import SLOW_PHASES, record_expert_stream
+from evla_sim.bench.perf.sensor_bench import SensorBenchConfig, format_episode_table, phase_rows
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,9 @@ import os
 
 import pytest
 
-from evla_sim.bench.presets import Condition, Preset, get_preset
-from evla_sim.bench.run_sweep import run_sweep
-from evla_sim.bench.sweep import execute, execution_order, plan_jobs, run_job
+from evla_sim.bench.sweeps.presets import Condition, Preset, get_preset
+from evla_sim.bench.sweeps.run_sweep import run_sweep
+from evla_sim.bench.sweeps.sweep import execute, execution_order, plan_jobs, run_job
 from evla_sim.records import ResultsFile
 
 SMALL = {"width": 86, "height": 64}
@@ -320,7 +320,7 @@ def test_killing_a_sweep_ends_its_pool_workers(tmp_path):
         "import os, sys\n"
         "from concurrent.futures import ProcessPoolExecutor\n"
         "import multiprocessing\n"
-        "from evla_sim.bench.sweep import init_worker\n"
+        "from evla_sim.bench.sweeps.sweep import init_worker\n"
         "pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'), initializer=init_worker,"
         " initargs=(1,))\n"
         "print(pool.submit(os.getpid).result(), flush=True)\n"

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from safetensors.torch import load_file
 
-from evla_sim.bench.presets import Condition, Preset, get_preset
-from evla_sim.bench.run_sweep import run_sweep
-from evla_sim.bench.study import PAPER_STUDY
+from evla_sim.bench.paper.study import PAPER_STUDY
+from evla_sim.bench.sweeps.presets import Condition, Preset, get_preset
+from evla_sim.bench.sweeps.run_sweep import run_sweep
 from evla_sim.events import EventFrameSpec
 from evla_sim.policies import available_recipes, load_recipe
 

@@ -435,7 +435,7 @@ def test_an_entry_point_recipe_runs_the_family(tmp_path):
 def test_a_recipe_with_a_checkpoint_scores_and_times_it(tmp_path):
     """A recipe naming a checkpoint folder (relative to the recipe file) gets that checkpoint's
     policy, hashed into its identity; evla-bench speed's timing runs it on real observations."""
-    from evla_sim.bench.policy_bench import PolicyBenchConfig, time_recipe
+    from evla_sim.bench.perf.policy_bench import PolicyBenchConfig, time_recipe
 
     config = tiny("overlay")
     save_evla_checkpoint(tmp_path / "ckpt", make(config), *make_evla_pre_post_processors(config, STATS))

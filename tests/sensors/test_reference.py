@@ -3,7 +3,7 @@
 
 import numpy as np
 
-from evla_sim.bench.naive_sensor import NaiveDvs
+from evla_sim.bench.perf.naive_sensor import NaiveDvs
 from evla_sim.sensors import DvsConfig
 from evla_sim.sensors.synthetic import MovingTexture
 

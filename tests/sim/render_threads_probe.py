@@ -2,7 +2,7 @@
 
 import os
 
-from evla_sim.bench.sweep import _execute_pool
+from evla_sim.bench.sweeps.sweep import _execute_pool
 
 
 class _Job:

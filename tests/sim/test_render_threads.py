@@ -49,7 +49,7 @@ def test_pool_workers_get_the_default_before_they_render():
 def test_sweep_workers_share_the_cores_with_torch(monkeypatch):
     """The sweep's worker initialiser gives torch cpus // workers threads (at least 1) unless
     the user set OMP_NUM_THREADS."""
-    from evla_sim.bench.sweep import init_worker
+    from evla_sim.bench.sweeps.sweep import init_worker
 
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     monkeypatch.delenv(VARIABLE, raising=False)

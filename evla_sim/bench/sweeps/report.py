@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from evla_sim.bench.stats import bootstrap_mean_interval
+from evla_sim.bench.sweeps.stats import bootstrap_mean_interval
 
 
 def row_label(record: dict) -> str:

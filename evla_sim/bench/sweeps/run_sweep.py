@@ -9,9 +9,9 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from evla_sim.bench import report
-from evla_sim.bench.presets import Preset
-from evla_sim.bench.sweep import execute, execution_order, plan_jobs, run_job
+from evla_sim.bench.sweeps import report
+from evla_sim.bench.sweeps.presets import Preset
+from evla_sim.bench.sweeps.sweep import execute, execution_order, plan_jobs, run_job
 from evla_sim.provenance import run_context
 from evla_sim.records import ResultsFile, write_atomic
 

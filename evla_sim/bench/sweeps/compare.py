@@ -57,8 +57,8 @@ from pathlib import Path
 
 import numpy as np
 
-from evla_sim.bench.report import group_by_cell
-from evla_sim.bench.stats import MONTE_CARLO_RESAMPLES, MONTE_CARLO_SEED, permutation_test, sign_flip_test
+from evla_sim.bench.sweeps.report import group_by_cell
+from evla_sim.bench.sweeps.stats import MONTE_CARLO_RESAMPLES, MONTE_CARLO_SEED, permutation_test, sign_flip_test
 
 DEFAULT_THRESHOLD_POINTS = 10.0
 DEFAULT_ALPHA = 0.05

@@ -1,9 +1,9 @@
 """The tables of ``evla-bench compare``: plain text for the terminal, Markdown for CI job
-summaries, from the comparison :func:`evla_sim.bench.compare.compare_records` returns."""
+summaries, from the comparison :func:`evla_sim.bench.sweeps.compare.compare_records` returns."""
 
 from __future__ import annotations
 
-from evla_sim.bench.compare import failures, labels
+from evla_sim.bench.sweeps.compare import failures, labels
 
 UNITS_LINE = "Partial credit in points (0-100; failed episodes count as 0); difference = new - baseline."
 COLUMNS = ("task", "policy", "variant", "condition", "baseline (n)", "new (n)", "difference", "test", "p", "verdict")

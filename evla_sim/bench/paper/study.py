@@ -2,7 +2,7 @@
 sweeps that score them (the sim's versions of Tab. 1, Tab. 2, Tab. 4, Tab. S1 and Tab. S4 of "E-VLA:
 Event-Augmented Vision-Language-Action Model for Dark and Blurred Scenes").
 
-:mod:`evla_sim.bench.pipeline` runs it (``evla-bench pipeline``). Every stage's output is keyed
+:mod:`evla_sim.bench.paper.pipeline` runs it (``evla-bench pipeline``). Every stage's output is keyed
 by a hash of the fields below, so a changed field reruns that stage and the stages after it.
 
 Units: illuminance in lux, times in control steps (30 Hz) unless a name says otherwise.

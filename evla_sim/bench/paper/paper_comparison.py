@@ -12,7 +12,7 @@ import itertools
 import json
 from pathlib import Path
 
-from evla_sim.bench.stats import wilson_interval
+from evla_sim.bench.sweeps.stats import wilson_interval
 from evla_sim.records import write_atomic
 
 PAPER: dict[str, dict] = {

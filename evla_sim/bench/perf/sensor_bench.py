@@ -9,7 +9,7 @@ wrist camera's during the scripted Pick-Place expert. Reported per lux:
 - ``dvs``: signal event rate (moving scene, noise off) and noise event rate (the same scene held
   still, noise on), events per second over the whole sensor;
 - ``episode``: the scripted expert's Pick-Place episode on fixed configuration 3, rendered once
-  (:mod:`evla_sim.bench.expert_stream`) and fed to a fresh camera at each lux: signal event rate
+  (:mod:`evla_sim.bench.perf.expert_stream`) and fed to a fresh camera at each lux: signal event rate
   and noise share of the events in its slow phases (grasp and placing) and in its fast ones
   (:func:`phase_rows`).
 
@@ -17,7 +17,7 @@ wrist camera's during the scripted Pick-Place expert. Reported per lux:
 about 7k events per frame pair): the DVS per frame pair (noise on, 20 lux), the APS
 per frame (exposure integration + readout; at 200 lux, where every pixel gets noise, and at
 20 lux, where black-clipped pixels skip the noise arithmetic), the count representation of a 2000-event
-recent-count window, each with the naive numpy reference of :mod:`evla_sim.bench.naive_sensor`
+recent-count window, each with the naive numpy reference of :mod:`evla_sim.bench.perf.naive_sensor`
 and the ratio naive / evla-sim (how many times faster).
 """
 
@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm.auto import tqdm
 
-from evla_sim.bench.expert_stream import SLOW_PHASES, WristStream, record_expert_stream
-from evla_sim.bench.naive_sensor import NaiveDvs, naive_aps_frame, naive_count_frame
+from evla_sim.bench.perf.expert_stream import SLOW_PHASES, WristStream, record_expert_stream
+from evla_sim.bench.perf.naive_sensor import NaiveDvs, naive_aps_frame, naive_count_frame
 from evla_sim.events import EventBuffer, RecentCount, count_frame
 from evla_sim.provenance import run_context
 from evla_sim.sensors import ApsConfig, Davis346, Davis346Config, DvsConfig

@@ -1,4 +1,4 @@
-"""``evla-bench pipeline``: the paper study (:mod:`evla_sim.bench.study`) as one resumable
+"""``evla-bench pipeline``: the paper study (:mod:`evla_sim.bench.paper.study`) as one resumable
 pipeline, record -> train -> evaluate -> tables.
 
 Outputs, under a root folder (run it in the source checkout to reuse the committed policies and
@@ -13,8 +13,8 @@ results; its ``policies/`` is put first on the recipe search path, ``EVLA_POLICY
 
 Every output holds a stamp, ``pipeline.json`` (``data/<dataset>.pipeline.json`` for a dataset),
 naming the hash of its inputs: the stage's plan fields, the hashes of the stages it reads, and
-the code settings that change what it makes (:data:`DATA_VERSION`, the sensor's and the expert's
-default settings, :data:`TRAIN_VERSION`, :data:`EVAL_VERSION`). A stage is
+the code settings that change what it makes (:mod:`evla_sim.bench.paper.stamps`: ``DATA_VERSION``,
+the sensor's and the expert's default settings, ``TRAIN_VERSION``, ``EVAL_VERSION``). A stage is
 
 * ``done`` when its stamp is complete and the hash matches: it is skipped;
 * ``partial`` when the stamp matches but is not complete: it resumes (``evla-record --resume``
@@ -34,249 +34,44 @@ as soon as its datasets are recorded, beside the recordings still running), logg
 
 from __future__ import annotations
 
-import dataclasses
-import fcntl
-import hashlib
 import json
 import os
 import sys
 import time
-from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 
-from evla_sim.bench import study
-from evla_sim.bench.pipeline_processes import Child, PipelineError, child_env, run_children
+from evla_sim.bench.paper import study
+from evla_sim.bench.paper.pipeline_processes import Child, PipelineError, child_env, run_children
+from evla_sim.bench.paper.stamps import (
+    CHECKPOINT_EVERY,
+    STAGES,
+    STAMP,
+    dataset_inputs,
+    locked,
+    move_stale,
+    read_stamp,
+    sweep_arguments,
+    write_recipe,
+    write_stamp,
+)
+from evla_sim.bench.paper.state import StudyState
 from evla_sim.records import ResultsFile, write_atomic
-
-DATA_VERSION = 2
-"""Bumped when the sim, the sensor or the scripted expert change what a recording holds
-(2: the expert turns the wrist roll above the cube, in its ``align`` phase)."""
-
-TRAIN_VERSION = 1
-"""Bumped when the training code changes what a run with the same settings learns."""
-
-EVAL_VERSION = 1
-"""Bumped when the rollout or the scoring change what a sweep measures."""
-
-STAMP = "pipeline.json"
-STAGES = ("record", "train", "evaluate", "tables")
-CHECKPOINT_EVERY = 250
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Where the pipeline's outputs live, under a source checkout ``root``."""
-
-    root: Path
-
-    def dataset(self, name: str) -> Path:
-        return self.root / "data" / name
-
-    def dataset_stamp(self, name: str) -> Path:
-        return self.root / "data" / f"{name}.{STAMP}"
-
-    def run(self, name: str) -> Path:
-        return self.root / "runs" / name
-
-    def checkpoint(self, name: str) -> Path:
-        return self.root / "policies" / "checkpoints" / name
-
-    def recipe(self, name: str) -> Path:
-        return self.root / "policies" / f"{name}.json"
-
-    def results(self, name: str) -> Path:
-        return self.root / "benchmarks" / "results" / name
-
-    @property
-    def cache(self) -> Path:
-        return self.root / "runs" / "cache"
-
-    @property
-    def logs(self) -> Path:
-        return self.root / "runs" / "logs"
-
-    @property
-    def stale(self) -> Path:
-        return self.root / "runs" / "stale"
-
-
-def _digest(payload: dict) -> str:
-    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def code_settings() -> dict:
-    """The code-side settings a recording depends on: :data:`DATA_VERSION` and the default
-    sensor and expert settings (their calibrated constants)."""
-    from evla_sim.experts.params import ExpertParams
-    from evla_sim.sensors.config import Davis346Config
-
-    return {
-        "data_version": DATA_VERSION,
-        "sensor": dataclasses.asdict(Davis346Config()),
-        "expert": dataclasses.asdict(ExpertParams()),
-    }
-
-
-def dataset_inputs(plan: study.DatasetPlan) -> dict:
-    return {"plan": plan.to_dict(), "code": code_settings()}
-
-
-# -- stamps -----------------------------------------------------------------------------------
-
-
-def read_stamp(path: Path) -> dict | None:
-    try:
-        return json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return None
-
-
-def write_stamp(path: Path, stage: str, name: str, inputs: dict, complete: bool, seconds: float) -> dict:
-    from evla_sim.provenance import git_commit
-
-    stamp = {
-        "stage": stage,
-        "name": name,
-        "hash": _digest(inputs),
-        "complete": complete,
-        "seconds": round(seconds, 1),
-        "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "commit": git_commit(),
-        "inputs": inputs,
-    }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, (json.dumps(stamp, indent=1, sort_keys=True, default=str) + "\n").encode())
-    return stamp
-
-
-def status_of(stamp: dict | None, inputs: dict, output_exists: bool) -> str:
-    """``done``, ``partial``, ``stale`` or ``todo`` (see the module docstring)."""
-    if stamp is None:
-        return "stale" if output_exists else "todo"
-    if stamp.get("hash") != _digest(inputs):
-        return "stale"
-    return "done" if stamp.get("complete") else "partial"
-
-
-def move_stale(layout: Layout, kind: str, name: str, paths: list[Path]) -> list[Path]:
-    """Move the existing ``paths`` of a stale output to ``runs/stale/<kind>-<name>-<time>/``
-    (renames on one file system: nothing is copied or deleted); returns the new paths."""
-    existing = [p for p in paths if p.exists()]
-    if not existing:
-        return []
-    target = layout.stale / f"{kind}-{name}-{time.strftime('%Y%m%dT%H%M%S')}"
-    target.mkdir(parents=True, exist_ok=True)
-    moved = []
-    for p in existing:
-        moved.append(target / p.name)
-        os.replace(p, moved[-1])
-    return moved
-
-
-def _count_lines(path: Path, containing: str = "") -> int:
-    """Lines of a text file that contain ``containing`` (0 when the file is missing)."""
-    try:
-        return sum(containing in line for line in path.read_text().splitlines() if line.strip())
-    except FileNotFoundError:
-        return 0
-
-
-def _last_step(loss_csv: Path) -> int:
-    """The last step logged in a run's loss.csv (0 when there is none)."""
-    try:
-        last = loss_csv.read_text().strip().splitlines()[-1]
-        return int(last.split(",")[0])
-    except (FileNotFoundError, IndexError, ValueError):
-        return 0
-
 
 # -- the pipeline -----------------------------------------------------------------------------
 
 
-class Pipeline:
-    """The stages of ``study`` (default: the paper study) in the source checkout ``root``."""
+class Pipeline(StudyState):
+    """The stages of ``study`` (default: the paper study) in the source checkout ``root``; what
+    each stage's inputs and status are is :class:`~evla_sim.bench.paper.state.StudyState`'s."""
 
     def __init__(self, root: str | Path, plan: study.Study = study.PAPER_STUDY, progress: bool = True):
-        self.layout = Layout(Path(root).resolve())
-        self.study = plan
+        super().__init__(root, plan)
         self.progress = progress
-        self._trained = {p.name for p in plan.policies}
         self._keep_fds: tuple[int, ...] = ()
 
     def say(self, text: str) -> None:
         if self.progress:
             print(f"evla-bench pipeline: {text}", flush=True)
-
-    # inputs and statuses
-
-    def policy_inputs(self, plan: study.PolicyPlan) -> dict:
-        """What a training depends on: its plan, its datasets' inputs, and the inputs of the
-        policy it starts from (``init_from``, recursively)."""
-        inputs = {
-            "plan": plan.training_dict(),
-            "datasets": {d: _digest(dataset_inputs(self.study.dataset(d))) for d in plan.datasets},
-            "train_version": TRAIN_VERSION,
-            "checkpoint_every": CHECKPOINT_EVERY,
-        }
-        if plan.init_from is not None:
-            inputs["init_from"] = _digest(self.policy_inputs(self.study.policy(plan.init_from)))
-        return inputs
-
-    def evaluation_inputs(self, plan: study.EvaluationPlan) -> dict:
-        """The sweep's plan, its preset, and each policy's identity: the inputs hash of a policy
-        the study trains, else the recipe's SHA-256 (file and checkpoint; the scripted expert)."""
-        from evla_sim.policies import load_recipe
-
-        policies = {
-            name: self._policy_identity(self.study.policy(name)) if name in self._trained else load_recipe(name).sha256
-            for name in plan.policies
-        }
-        return {
-            "plan": plan.to_dict(),
-            "preset": dataclasses.asdict(self.preset(plan)),
-            "policies": policies,
-            "eval_version": EVAL_VERSION,
-            "code": code_settings(),
-        }
-
-    def _policy_identity(self, plan: study.PolicyPlan) -> str:
-        """A trained policy's identity in an evaluation: its training inputs, and how its recipe
-        executes it (``execution``; left out when empty, so older stamps still match)."""
-        inputs = self.policy_inputs(plan)
-        return _digest({**inputs, "execution": plan.execution} if plan.execution else inputs)
-
-    def preset(self, plan: study.EvaluationPlan):
-        """The evaluation's preset, cut to its ``variants`` and ``lux`` (ValueError naming a
-        label or level the preset lacks)."""
-        from evla_sim.bench.presets import get_preset
-
-        preset = get_preset(plan.preset)
-        if plan.lux:
-            preset = preset.with_lux(plan.lux)
-        if plan.variants:
-            labels = {v.label: v for v in preset.variants}
-            missing = [v for v in plan.variants if v not in labels]
-            if missing:
-                raise ValueError(f"preset {plan.preset!r} has no variant {missing}; its variants: {list(labels)}")
-            preset = dataclasses.replace(preset, variants=tuple(labels[v] for v in plan.variants))
-        return preset
-
-    def dataset_status(self, plan: study.DatasetPlan) -> str:
-        L = self.layout
-        return status_of(read_stamp(L.dataset_stamp(plan.name)), dataset_inputs(plan), L.dataset(plan.name).exists())
-
-    def policy_status(self, plan: study.PolicyPlan) -> str:
-        """``done`` when the exported checkpoint's stamp matches; else the run folder's status
-        (``stale`` when only an export from other inputs is there)."""
-        L, inputs = self.layout, self.policy_inputs(plan)
-        exported = read_stamp(L.checkpoint(plan.name) / STAMP)
-        if status_of(exported, inputs, True) == "done" and L.recipe(plan.name).is_file():
-            return "done"
-        run = status_of(read_stamp(L.run(plan.name) / STAMP), inputs, L.run(plan.name).exists())
-        if run == "todo" and L.checkpoint(plan.name).exists():
-            return "stale"
-        return run
 
     def _sync_recipe(self, plan: study.PolicyPlan) -> None:
         """Rewrite a trained policy's recipe when only its plan's ``execution`` changed (the
@@ -284,38 +79,6 @@ class Pipeline:
         recipe = self.layout.recipe(plan.name)
         if json.loads(recipe.read_text()).get("options") != plan.execution:
             write_recipe(self.layout, plan)
-
-    def evaluation_status(self, plan: study.EvaluationPlan) -> str:
-        folder = self.layout.results(plan.name)
-        stamp = read_stamp(folder / STAMP)
-        return status_of(stamp, self.evaluation_inputs(plan), (folder / "results.jsonl").exists())
-
-    def status(self) -> list[dict]:
-        """One row per stage: ``stage``, ``name``, ``status``, ``progress`` (episodes saved,
-        steps trained or episodes scored, of the planned) and the seconds its stamp records."""
-        L, rows = self.layout, []
-        for plan in self.study.datasets:
-            stamp = read_stamp(L.dataset_stamp(plan.name)) or {}
-            saved = _count_lines(L.dataset(plan.name) / "meta" / "evla_sim" / "episodes.jsonl", '"status": "ok"')
-            planned = plan.episodes_per_lux * len(plan.lux) + plan.recovery
-            rows.append(self._row("record", plan.name, self.dataset_status(plan), f"{saved}/{planned} episodes", stamp))
-        for plan in self.study.policies:
-            stamp = read_stamp(L.checkpoint(plan.name) / STAMP) or read_stamp(L.run(plan.name) / STAMP) or {}
-            status = self.policy_status(plan)
-            step = plan.steps if status == "done" else _last_step(L.run(plan.name) / "loss.csv")
-            rows.append(self._row("train", plan.name, status, f"{step}/{plan.steps} steps", stamp))
-        for plan in self.study.evaluations:
-            stamp = read_stamp(L.results(plan.name) / STAMP) or {}
-            planned = len(self._jobs(plan))
-            scored = _count_lines(L.results(plan.name) / "results.jsonl")
-            rows.append(
-                self._row("evaluate", plan.name, self.evaluation_status(plan), f"{scored}/{planned} episodes", stamp)
-            )
-        return rows
-
-    @staticmethod
-    def _row(stage: str, name: str, status: str, progress: str, stamp: dict) -> dict:
-        return {"stage": stage, "name": name, "status": status, "progress": progress, "seconds": stamp.get("seconds")}
 
     # stages
 
@@ -398,7 +161,7 @@ class Pipeline:
     def evaluate(self, names: list[str] | None = None, workers: int | None = None) -> list[str]:
         """Run (or finish) the sweeps ``names`` (default: all) that are not done; every policy
         they score must be trained. Returns the names evaluated."""
-        from evla_sim.bench.run_sweep import run_sweep
+        from evla_sim.bench.sweeps.run_sweep import run_sweep
 
         plans = [self.study.evaluation(n) for n in names] if names else list(self.study.evaluations)
         ran = []
@@ -459,18 +222,12 @@ class Pipeline:
             ran.append(plan.name)
         return ran
 
-    def _jobs(self, plan: study.EvaluationPlan) -> list:
-        """The sweep's episodes, as ``evla-bench run`` plans them."""
-        from evla_sim.bench.sweep import plan_jobs
-
-        return plan_jobs(self.preset(plan), list(plan.policies), **sweep_arguments(plan))
-
     def tables(self) -> list[Path]:
         """``benchmarks/results/paper_comparison.md`` and ``.json`` from the results there,
         after writing the report of each unfinished sweep's episodes so far (its results.json
         then says ``"partial": true``, and the comparison marks the table partial)."""
-        from evla_sim.bench import paper_comparison
-        from evla_sim.bench.run_sweep import report_so_far
+        from evla_sim.bench.paper import paper_comparison
+        from evla_sim.bench.sweeps.run_sweep import report_so_far
 
         written = []
         for plan in self.study.evaluations:
@@ -570,57 +327,3 @@ class Pipeline:
             write_atomic(L.checkpoint(plan.name) / STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
 
         return Child(f"train {plan.name}", argv, L.logs / f"train-{plan.name}.log", child_env(threads), finish)
-
-
-def sweep_arguments(plan: study.EvaluationPlan) -> dict:
-    """The evaluation's configurations, seeds and episode cut, as keyword arguments of
-    :func:`~evla_sim.bench.run_sweep.run_sweep` and :func:`~evla_sim.bench.run_sweep.report_so_far`."""
-    return {
-        "configs": None if plan.configs is None else list(plan.configs),
-        "seeds": plan.seeds,
-        "env_kwargs": {"max_episode_steps": plan.max_episode_steps},
-    }
-
-
-def write_recipe(layout: Layout, plan: study.PolicyPlan) -> Path:
-    """``policies/<name>.json``: the recipe of an exported policy, reading the event frame the
-    checkpoint was trained on, with the plan's ``execution`` as its options."""
-    training = json.loads((layout.checkpoint(plan.name) / "training.json").read_text())
-    config = training["config"]
-    recipe = {
-        "name": plan.name,
-        "kind": "entry_point",
-        "description": (
-            f"{plan.summary}; {plan.steps} steps at batch {plan.batch_size} by `evla-bench pipeline` "
-            f"({config['image_width']}x{config['image_height']} input, "
-            f"{training.get('parameters', 0) / 1e6:.2f} M parameters). The checkpoint's training.json holds "
-            "its config, datasets, training time and final loss."
-        ),
-        "event_frame": config.get("event_frame") if config["fusion"] != "image" else None,
-        "checkpoint": f"checkpoints/{plan.name}",
-        "entry_point": "evla_sim.policies.evla.rollout_policy:make_evla_policy",
-        "options": dict(plan.execution),
-    }
-    path = layout.recipe(plan.name)
-    write_atomic(path, (json.dumps(recipe, indent=2) + "\n").encode())
-    return path
-
-
-@contextmanager
-def locked(layout: Layout):
-    """Hold ``runs/pipeline.lock`` for the block; yields its file descriptor, which the
-    children inherit so that the lock outlives a killed pipeline while its children run.
-    PipelineError when another pipeline (or a child of one) holds it."""
-    path = layout.root / "runs" / "pipeline.lock"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise PipelineError(
-                f"another evla-bench pipeline, or a recording or training it started, runs in {layout.root} "
-                f"(it holds {path})"
-            ) from None
-        handle.write(str(os.getpid()))
-        handle.flush()
-        yield handle.fileno()

@@ -4,7 +4,7 @@ Model for Dark and Blurred Scenes" (Pick-Place in low light), from the committed
 The committed image-only, overlay and adapter policies (trained on the paper's 200/100/75/40-lux
 mix) and the scripted expert (the ceiling row) are scored on the 10 fixed Pick-Place
 configurations at four of the paper's six low-light levels, one seed each, episodes cut at 600
-control steps (20 s at 30 Hz) as in the full study (:mod:`evla_sim.bench.study`). That is 160
+control steps (20 s at 30 Hz) as in the full study (:mod:`evla_sim.bench.paper.study`). That is 160
 episodes, about half an hour on two cores; ``evla-bench pipeline`` runs the full table (all six
 levels, two seeds, five methods) into ``benchmarks/results/lowlight/``.
 """
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from evla_sim.bench.presets import get_preset
+from evla_sim.bench.sweeps.presets import get_preset
 
 POLICIES: tuple[str, ...] = ("image_only", "overlay", "adapter", "scripted_expert")
 LUX: tuple[float, ...] = (75.0, 40.0, 30.0, 20.0)
@@ -35,7 +35,7 @@ def run(
     """Run (or, with ``resume``, finish) the main job into ``out``; returns the sweep's summary
     (what ``results.json`` holds). ``lux`` must be levels of the ``lowlight`` preset (75, 40, 35,
     30, 25, 20); a ValueError names any other."""
-    from evla_sim.bench.run_sweep import run_sweep
+    from evla_sim.bench.sweeps.run_sweep import run_sweep
 
     preset = get_preset("lowlight").with_lux(lux)
     return run_sweep(
@@ -54,7 +54,7 @@ def run(
 
 def paper_table(result: dict, out: Path) -> str:
     """The run's success rates beside the paper's Tab. 1, as Markdown."""
-    from evla_sim.bench import paper_comparison
+    from evla_sim.bench.paper import paper_comparison
 
     table = paper_comparison.compare_evaluation("lowlight", result, str(out))
     table["rows"] = [r for r in table["rows"] if r["row"] in POLICIES]

@@ -21,7 +21,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from evla_sim.bench.presets import Condition, Preset, Variant
+from evla_sim.bench.sweeps.presets import Condition, Preset, Variant
 
 EXECUTORS = ("inprocess", "pool", "ray")
 

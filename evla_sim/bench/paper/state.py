@@ -1,0 +1,141 @@
+"""What the paper study's stages depend on and where each stands: the inputs hashed into every
+stamp (a training's plan, datasets and warm start; an evaluation's plan, preset and policies)
+and the status of each dataset, policy and evaluation (done, partial, stale, todo), read from
+the stamps under the checkout (:mod:`evla_sim.bench.paper.stamps`). Nothing here writes."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from evla_sim.bench.paper import study
+from evla_sim.bench.paper.stamps import (
+    CHECKPOINT_EVERY,
+    EVAL_VERSION,
+    STAMP,
+    TRAIN_VERSION,
+    Layout,
+    code_settings,
+    count_lines,
+    dataset_inputs,
+    digest,
+    last_step,
+    read_stamp,
+    status_of,
+    sweep_arguments,
+)
+
+
+class StudyState:
+    """The inputs and statuses of ``plan``'s stages in the checkout ``root``."""
+
+    def __init__(self, root: str | Path, plan: study.Study = study.PAPER_STUDY):
+        self.layout = Layout(Path(root).resolve())
+        self.study = plan
+        self._trained = {p.name for p in plan.policies}
+
+    def policy_inputs(self, plan: study.PolicyPlan) -> dict:
+        """What a training depends on: its plan, its datasets' inputs, and the inputs of the
+        policy it starts from (``init_from``, recursively)."""
+        inputs = {
+            "plan": plan.training_dict(),
+            "datasets": {d: digest(dataset_inputs(self.study.dataset(d))) for d in plan.datasets},
+            "train_version": TRAIN_VERSION,
+            "checkpoint_every": CHECKPOINT_EVERY,
+        }
+        if plan.init_from is not None:
+            inputs["init_from"] = digest(self.policy_inputs(self.study.policy(plan.init_from)))
+        return inputs
+
+    def evaluation_inputs(self, plan: study.EvaluationPlan) -> dict:
+        """The sweep's plan, its preset, and each policy's identity: the inputs hash of a policy
+        the study trains, else the recipe's SHA-256 (file and checkpoint; the scripted expert)."""
+        from evla_sim.policies import load_recipe
+
+        policies = {
+            name: self._policy_identity(self.study.policy(name)) if name in self._trained else load_recipe(name).sha256
+            for name in plan.policies
+        }
+        return {
+            "plan": plan.to_dict(),
+            "preset": dataclasses.asdict(self.preset(plan)),
+            "policies": policies,
+            "eval_version": EVAL_VERSION,
+            "code": code_settings(),
+        }
+
+    def _policy_identity(self, plan: study.PolicyPlan) -> str:
+        """A trained policy's identity in an evaluation: its training inputs, and how its recipe
+        executes it (``execution``; left out when empty, so older stamps still match)."""
+        inputs = self.policy_inputs(plan)
+        return digest({**inputs, "execution": plan.execution} if plan.execution else inputs)
+
+    def preset(self, plan: study.EvaluationPlan):
+        """The evaluation's preset, cut to its ``variants`` and ``lux`` (ValueError naming a
+        label or level the preset lacks)."""
+        from evla_sim.bench.sweeps.presets import get_preset
+
+        preset = get_preset(plan.preset)
+        if plan.lux:
+            preset = preset.with_lux(plan.lux)
+        if plan.variants:
+            labels = {v.label: v for v in preset.variants}
+            missing = [v for v in plan.variants if v not in labels]
+            if missing:
+                raise ValueError(f"preset {plan.preset!r} has no variant {missing}; its variants: {list(labels)}")
+            preset = dataclasses.replace(preset, variants=tuple(labels[v] for v in plan.variants))
+        return preset
+
+    def dataset_status(self, plan: study.DatasetPlan) -> str:
+        L = self.layout
+        return status_of(read_stamp(L.dataset_stamp(plan.name)), dataset_inputs(plan), L.dataset(plan.name).exists())
+
+    def policy_status(self, plan: study.PolicyPlan) -> str:
+        """``done`` when the exported checkpoint's stamp matches; else the run folder's status
+        (``stale`` when only an export from other inputs is there)."""
+        L, inputs = self.layout, self.policy_inputs(plan)
+        exported = read_stamp(L.checkpoint(plan.name) / STAMP)
+        if status_of(exported, inputs, True) == "done" and L.recipe(plan.name).is_file():
+            return "done"
+        run = status_of(read_stamp(L.run(plan.name) / STAMP), inputs, L.run(plan.name).exists())
+        if run == "todo" and L.checkpoint(plan.name).exists():
+            return "stale"
+        return run
+
+    def evaluation_status(self, plan: study.EvaluationPlan) -> str:
+        folder = self.layout.results(plan.name)
+        stamp = read_stamp(folder / STAMP)
+        return status_of(stamp, self.evaluation_inputs(plan), (folder / "results.jsonl").exists())
+
+    def status(self) -> list[dict]:
+        """One row per stage: ``stage``, ``name``, ``status``, ``progress`` (episodes saved,
+        steps trained or episodes scored, of the planned) and the seconds its stamp records."""
+        L, rows = self.layout, []
+        for plan in self.study.datasets:
+            stamp = read_stamp(L.dataset_stamp(plan.name)) or {}
+            saved = count_lines(L.dataset(plan.name) / "meta" / "evla_sim" / "episodes.jsonl", '"status": "ok"')
+            planned = plan.episodes_per_lux * len(plan.lux) + plan.recovery
+            rows.append(self._row("record", plan.name, self.dataset_status(plan), f"{saved}/{planned} episodes", stamp))
+        for plan in self.study.policies:
+            stamp = read_stamp(L.checkpoint(plan.name) / STAMP) or read_stamp(L.run(plan.name) / STAMP) or {}
+            status = self.policy_status(plan)
+            step = plan.steps if status == "done" else last_step(L.run(plan.name) / "loss.csv")
+            rows.append(self._row("train", plan.name, status, f"{step}/{plan.steps} steps", stamp))
+        for plan in self.study.evaluations:
+            stamp = read_stamp(L.results(plan.name) / STAMP) or {}
+            planned = len(self._jobs(plan))
+            scored = count_lines(L.results(plan.name) / "results.jsonl")
+            rows.append(
+                self._row("evaluate", plan.name, self.evaluation_status(plan), f"{scored}/{planned} episodes", stamp)
+            )
+        return rows
+
+    @staticmethod
+    def _row(stage: str, name: str, status: str, progress: str, stamp: dict) -> dict:
+        return {"stage": stage, "name": name, "status": status, "progress": progress, "seconds": stamp.get("seconds")}
+
+    def _jobs(self, plan: study.EvaluationPlan) -> list:
+        """The sweep's episodes, as ``evla-bench run`` plans them."""
+        from evla_sim.bench.sweeps.sweep import plan_jobs
+
+        return plan_jobs(self.preset(plan), list(plan.policies), **sweep_arguments(plan))

@@ -1,0 +1,201 @@
+"""``evla-bench run``: a sweep of a preset over recipes and checkpoints, with every argument
+checked before any work starts (:func:`check_run_args`): a bad value, recipe or checkpoint is
+one ``evla-bench run: error: ...`` naming the flag, exit status 2."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def config_list(text: str) -> list[int]:
+    """``--configs`` 0,3,7 as integers; ValueError naming the flag and ``text`` otherwise."""
+    try:
+        return [int(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--configs must be 'all' or comma-separated integers; got {text!r}") from None
+
+
+def interrupted(out: Path) -> int:
+    """Ctrl-C during a sweep: say where its finished episodes are; exit status 130 (SIGINT)."""
+    print(
+        f"\nevla-bench: interrupted; the finished episodes are saved in {out}/results.jsonl "
+        "(rerun with --resume to go on)",
+        file=sys.stderr,
+    )
+    return 130
+
+
+class UsageError(ValueError):
+    """A bad command-line value; :func:`evla_sim.bench.cli.main` prints it argparse-style
+    (``evla-bench run: error: ...``, with the usage) and exits with status 2."""
+
+
+def check_run_args(args: argparse.Namespace) -> None:
+    """Check every argument of ``evla-bench run`` before any work starts, in one place:
+    the numbers (:func:`_check_run_numbers`), ``--preset`` and ``--lux``, ``--width``,
+    ``--height`` and ``--configs`` on one env of each task (:func:`_check_run_envs`), and every
+    ``--policy`` (:func:`_check_run_policies`: recipe, entry point, checkpoint config, variants'
+    event frames, the policy built once).
+
+    Raises:
+        UsageError: naming the flag, the bad value and what is allowed.
+    """
+    _check_run_numbers(args)
+    preset = _run_preset(args)
+    _check_run_envs(args, preset)
+    _check_run_policies(args, preset)
+
+
+_RUN_MINIMUMS = (
+    ("--seeds", "seeds", 0, "reset seeds must be integers >= 0"),
+    ("--random", "random", 0, "the number of random spawns per cell must be >= 0 (0: the fixed configurations)"),
+    ("--workers", "workers", 1, "the number of worker processes must be >= 1 (leave it out for one per core)"),
+    ("--retries", "retries", 0, "the number of retries of a failed episode must be >= 0"),
+)
+"""``evla-bench run``'s integer flags: (flag, attribute, smallest allowed value, what is allowed)."""
+
+
+def _check_run_numbers(args: argparse.Namespace) -> None:
+    """``--configs`` syntax, no configuration or seed given twice, the integer flags of
+    :data:`_RUN_MINIMUMS`, and ``--rerun-failed-only`` only with ``--rerun``; UsageError otherwise."""
+    try:
+        configs = [] if args.configs == "all" else config_list(args.configs)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    for flag, values, shown in (
+        ("--configs", configs, args.configs),
+        ("--seeds", args.seeds, " ".join(map(str, args.seeds))),
+    ):
+        twice = [v for i, v in enumerate(values) if v in values[:i]]
+        if twice:
+            raise UsageError(f"{flag} {shown}: {twice[0]} is given twice; give each once")
+    for flag, attribute, minimum, allowed in _RUN_MINIMUMS:
+        value = getattr(args, attribute)
+        for v in value if isinstance(value, list) else [value]:
+            if v is not None and v < minimum:
+                raise UsageError(f"{flag} {v}: {allowed}")
+    if args.rerun_failed_only and args.rerun is None:
+        raise UsageError("--rerun-failed-only keeps only some of --rerun's recordings: give --rerun DIR too")
+
+
+def _run_preset(args: argparse.Namespace):
+    """The preset of ``--preset``, cut to ``--lux``; UsageError naming the flag otherwise."""
+    from evla_sim.bench.sweeps.presets import get_preset
+
+    try:
+        preset = get_preset(args.preset)
+    except ValueError as err:
+        raise UsageError(f"--preset {args.preset}: {err}") from None
+    if args.lux is None:
+        return preset
+    try:
+        return preset.with_lux(args.lux)
+    except ValueError as err:
+        raise UsageError(f"--lux {' '.join(f'{x:g}' for x in args.lux)}: {err}") from None
+
+
+def _run_env_kwargs(args: argparse.Namespace) -> dict:
+    """The env arguments ``evla-bench run`` was given (``--width``, ``--height``, ``--max-episode-steps``)."""
+    return {
+        k: v
+        for k, v in (("width", args.width), ("height", args.height), ("max_episode_steps", args.max_episode_steps))
+        if v is not None
+    }
+
+
+def _make_run_env(args: argparse.Namespace, task: str):
+    """``task``'s env with the command's env arguments; the env's own checks judge them
+    (e.g. width and height must fit its offscreen framebuffer): UsageError naming the flags."""
+    import gymnasium as gym
+
+    import evla_sim  # noqa: F401  (registers the ids)
+
+    try:
+        return gym.make(task, **_run_env_kwargs(args))
+    except ValueError as err:
+        given = [f"--{k} {v}" for k, v in (("width", args.width), ("height", args.height)) if v is not None]
+        flags = " ".join(given) or "the env arguments"
+        raise UsageError(f"{flags}: {task} refuses {'them' if len(given) > 1 else 'it'}: {err}") from None
+
+
+def _check_run_envs(args: argparse.Namespace, preset) -> None:
+    """Make one env of each task (:func:`_make_run_env`: the env's own checks judge ``--width``
+    and ``--height``) and check ``--configs`` against the task's fixed configurations."""
+    configs = [] if args.configs == "all" else config_list(args.configs)
+    for task in args.task or preset.tasks:
+        env = _make_run_env(args, task)
+        spec = getattr(env.unwrapped, "task_spec", None)  # another EVLA/ env may have none: it checks at reset
+        env.close()
+        n = None if spec is None else len(spec.fixed_configurations)
+        bad = [c for c in configs if n is not None and not 0 <= c < n]
+        if bad:
+            raise UsageError(
+                f"--configs {args.configs}: {task} has {n} fixed configurations, 0-{n - 1} (or 'all'); "
+                f"got {', '.join(map(str, bad))}"
+            )
+
+
+def _check_run_policies(args: argparse.Namespace, preset) -> None:
+    """Load and check every ``--policy`` (:func:`evla_sim.policies.recipes.check_recipe`),
+    building each once on an env of the sweep's first task; UsageError naming the policy and
+    its file otherwise."""
+    from evla_sim.policies.recipes import check_recipe, load_recipe
+
+    env = _make_run_env(args, (args.task or preset.tasks)[0])
+    try:
+        for name in args.policy:
+            try:
+                check_recipe(load_recipe(name), env, [v.event_frame for v in preset.variants])
+            except ValueError as err:  # the message names the file; the policy's name when that is other
+                raise UsageError(f"--policy{'' if name in str(err) else ' ' + name}: {err}") from None
+    finally:
+        env.close()
+
+
+def run_sweep_command(args: argparse.Namespace) -> int:
+    """``evla-bench run``, its arguments checked (:func:`check_run_args`, called by
+    :func:`evla_sim.bench.cli.main`)."""
+    from evla_sim.bench.sweeps.report import format_tables
+    from evla_sim.bench.sweeps.run_sweep import run_sweep
+
+    out = Path(args.out or f"evla-runs/{args.preset}")
+    try:
+        preset = _run_preset(args)
+        configs = None if args.configs == "all" else config_list(args.configs)
+        env_kwargs = _run_env_kwargs(args)
+        result = run_sweep(
+            preset,
+            args.policy,
+            out,
+            tasks=args.task,
+            configs=configs,
+            seeds=args.seeds,
+            random_spawns=args.random,
+            env_kwargs=env_kwargs,
+            executor=args.executor,
+            workers=args.workers,
+            address=args.address,
+            retries=args.retries,
+            resume=args.resume,
+            progress=not args.no_progress,
+            rerun_dir=args.rerun,
+            rerun_failed_only=args.rerun_failed_only,
+        )
+    except (ValueError, ImportError) as err:  # ImportError: names the extra to install
+        print(f"evla-bench: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return interrupted(out)
+    print(format_tables(result["tables"]))
+    for note in result["notes"]:
+        print(f"note: {note}")
+    rate = result["episodes_per_hour"]
+    print(
+        f"\n{result['episodes']} episodes ({result['episodes_this_invocation']} run now"
+        + (f", {rate:.0f} episodes/hour on {args.executor}" if rate else "")
+        + f"); {result['failed']} failed"
+    )
+    print(f"wrote {out}/results.json, results.csv, table.txt, heatmap.png")
+    return 0 if result["failed"] == 0 else 1
