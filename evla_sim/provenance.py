@@ -93,8 +93,38 @@ def gpu_name() -> str | None:
     return None
 
 
+VECTOR_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_vnni", "avx512_bf16")
+"""The x86 vector extensions that change which kernels numba and torch run (``/proc/cpuinfo`` names)."""
+
+
+def cpu_vector_extensions() -> list[str]:
+    """Which of :data:`VECTOR_FLAGS` the CPU has (empty where ``/proc/cpuinfo`` is not there)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                have = set(line.split(":", 1)[1].split())
+                return [f for f in VECTOR_FLAGS if f in have]
+    except OSError:
+        pass
+    return []
+
+
+def torch_cpu_capability() -> str | None:
+    """torch's CPU kernel level (``torch.backends.cpu.get_cpu_capability()``: "AVX2", "AVX512",
+    "DEFAULT", ...; ``ATEN_CPU_CAPABILITY`` lowers it), which decides how its CPU kernels round;
+    None without torch."""
+    import importlib.util
+
+    if importlib.util.find_spec("torch") is None:
+        return None
+    import torch
+
+    return str(torch.backends.cpu.get_cpu_capability())
+
+
 def run_context() -> dict:
-    """Commit, package versions, Python, CPU, core count, GPU and the MuJoCo GL backend."""
+    """Commit, package versions, Python, CPU (its vector extensions and torch's kernel level),
+    core count, GPU and the MuJoCo GL backend."""
     return {
         "time_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "git_commit": git_commit(),
@@ -102,6 +132,8 @@ def run_context() -> dict:
         "python": platform.python_version(),
         "platform": platform.platform(),
         "cpu": cpu_name(),
+        "cpu_vector_extensions": cpu_vector_extensions(),
+        "torch_cpu_capability": torch_cpu_capability(),
         "cpu_count": os.cpu_count(),
         "gpu": gpu_name(),
         "mujoco_gl": os.environ.get("MUJOCO_GL"),

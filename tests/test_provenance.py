@@ -54,3 +54,21 @@ def test_a_changed_result_leaves_the_commit_clean_and_changed_code_marks_it_dirt
 
 def test_outside_git_there_is_no_commit(tmp_path):
     assert provenance.git_commit(tmp_path) is None
+
+
+def test_the_context_names_the_vector_extensions_and_the_kernel_level_torch_runs():
+    pytest.importorskip("torch")
+    import os
+    import sys
+
+    context = provenance.run_context()
+    assert set(context["cpu_vector_extensions"]) <= set(provenance.VECTOR_FLAGS)
+    assert context["torch_cpu_capability"]
+    lowered = subprocess.run(
+        [sys.executable, "-c", "from evla_sim.provenance import torch_cpu_capability as c; print(c())"],
+        env={**os.environ, "ATEN_CPU_CAPABILITY": "default"},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert lowered.stdout.strip() == "DEFAULT"  # what a result made under a lowered level records
