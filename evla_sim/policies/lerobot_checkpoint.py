@@ -10,6 +10,7 @@ in an env is :mod:`evla_sim.policies.checkpoint_policy`'s job.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -29,6 +30,31 @@ def checkpoint_config(directory: str | Path) -> dict | None:
     except (OSError, json.JSONDecodeError):
         return None
     return raw if isinstance(raw, dict) and isinstance(raw.get("type"), str) else None
+
+
+def verify_weights(directory: str | Path) -> None:
+    """Check a checkpoint folder's ``model.safetensors`` against the SHA-256 its ``training.json``
+    records (``evla-train --export`` writes it); folders without one (``lerobot-train``'s, older
+    exports) pass unchecked.
+
+    Raises:
+        ValueError: naming the weights file and both hashes when they differ (a damaged or
+            replaced file).
+    """
+    directory = Path(directory).expanduser()
+    try:
+        want = json.loads((directory / "training.json").read_text()).get("weights_sha256")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return
+    weights = directory / "model.safetensors"
+    if want is None or not weights.is_file():
+        return
+    have = hashlib.sha256(weights.read_bytes()).hexdigest()
+    if have != want:
+        raise ValueError(
+            f"{weights} is not the file its training.json names (SHA-256 {have[:16]}..., recorded "
+            f"{want[:16]}...): the weights are damaged or were replaced; export the policy again"
+        )
 
 
 def checkpoint_event_frame(raw: dict) -> EventFrameSpec | None:
@@ -53,6 +79,7 @@ def load_lerobot_checkpoint(directory: str | Path, device: str | None = None):
     if raw is None:
         raise ValueError(f"{str(directory)!r} is not a LeRobot policy checkpoint folder (no config.json with a type)")
     register(raw["type"])
+    verify_weights(directory)
     config = PreTrainedConfig.from_pretrained(directory, local_files_only=True)
     if device is not None:
         config.device = device

@@ -80,7 +80,8 @@ def training_summary(run: Path, cache: TrainingCache, batch_size: int, lr_schedu
 
 def export_policy(checkpoint: str | Path, dst: str | Path, summary: dict, run: str | Path | None = None) -> Path:
     """Write ``checkpoint`` (a run's ``pretrained_model`` folder) to ``dst`` with float16 weights
-    and ``training.json`` (``summary`` plus the policy config and the parameter count), and the
+    and ``training.json`` (``summary`` plus the policy config, the parameter count and the
+    weights' SHA-256, which loading checks: :func:`~evla_sim.policies.lerobot_checkpoint.verify_weights`), and the
     run's ``loss.csv`` and ``loss.png`` when ``run`` is given; written into a temporary folder
     and renamed, replacing an older export. Returns ``dst``."""
     checkpoint, dst = Path(checkpoint), Path(dst)
@@ -101,6 +102,7 @@ def export_policy(checkpoint: str | Path, dst: str | Path, summary: dict, run: s
             "config": config,
             "parameters": sum(p.numel() for p in policy.parameters()),
             "weights_dtype": "float16",
+            "weights_sha256": hashlib.sha256((tmp / WEIGHTS_FILE).read_bytes()).hexdigest(),
         }
         (tmp / TRAINING_FILE).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n")
     return dst

@@ -28,6 +28,7 @@ from pathlib import Path
 from safetensors.torch import load_file
 
 from evla_sim.policies.evla.modeling_evla import EvlaPolicy
+from evla_sim.policies.lerobot_checkpoint import verify_weights
 
 WEIGHTS_FILE = "model.safetensors"
 RECORD_FILE = "warm_start.json"
@@ -54,6 +55,10 @@ def warm_start(policy: EvlaPolicy, source: str | Path) -> dict:
     returns the record written to ``warm_start.json``. Raises :class:`WarmStartError`."""
     source = Path(source)
     path = weights_file(source)
+    try:
+        verify_weights(path.parent)
+    except ValueError as err:
+        raise WarmStartError(f"--init-from {str(source)!r}: {err}") from None
     weights = load_file(str(path))
     target = policy.state_dict()
     unknown = sorted(k for k in weights if k not in target)

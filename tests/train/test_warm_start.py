@@ -88,3 +88,23 @@ def test_the_cli_checks_init_from_before_any_work(tmp_path, capsys):
     _, source = saved(tmp_path, tiny("image"))
     assert main(["--dataset", str(data), "--out", str(tmp_path / "run"), "--resume", "--init-from", str(source)]) == 2
     assert "--init-from starts a fresh run" in capsys.readouterr().err
+
+
+def test_an_exported_checkpoint_with_one_flipped_bit_is_refused_by_name(tmp_path):
+    from evla_sim.policies.evla.processor_evla import load_evla_checkpoint
+
+    _, source = saved(tmp_path, tiny("image"))
+    export = export_policy(source, tmp_path / "export", {"steps": 1})
+    load_evla_checkpoint(export)  # intact: loads
+    weights = export / "model.safetensors"
+    data = bytearray(weights.read_bytes())
+    data[-3] ^= 0x01  # one bit of the last tensor's data
+    weights.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"model.safetensors is not the file its training.json names"):
+        load_evla_checkpoint(export)
+    from evla_sim.policies.lerobot_checkpoint import load_lerobot_checkpoint
+
+    with pytest.raises(ValueError, match="damaged or were replaced"):  # any LeRobot type's loader checks too
+        load_lerobot_checkpoint(export)
+    with pytest.raises(WarmStartError, match="damaged or were replaced"):
+        warm_start(make(tiny("adapter")), export)
