@@ -166,7 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="policy recipes: names in policies/, paths of recipe .json files, or LeRobot checkpoint folders",
     )
     run.add_argument("--task", type=_check_task, nargs="+", default=None, help="default: the preset's tasks")
-    run.add_argument("--configs", default="all", help="fixed configurations: 'all' or e.g. 0,3,7")
+    run.add_argument(
+        "--configs", default=None, help="fixed configurations: 'all' (the default) or e.g. 0,3,7; not with --random"
+    )
     run.add_argument(
         "--lux", type=_lux, nargs="+", default=None, help="run only the preset's conditions at these lux levels"
     )

@@ -61,9 +61,14 @@ def _check_run_numbers(args: argparse.Namespace) -> None:
     """``--configs`` syntax, no configuration or seed given twice, the integer flags of
     :data:`_RUN_MINIMUMS`, and ``--rerun-failed-only`` only with ``--rerun``; UsageError otherwise."""
     try:
-        configs = [] if args.configs == "all" else config_list(args.configs)
+        configs = [] if args.configs in (None, "all") else config_list(args.configs)
     except ValueError as err:
         raise UsageError(str(err)) from None
+    if args.random and args.configs is not None:
+        raise UsageError(
+            f"--random {args.random} draws random spawns in place of the fixed configurations; "
+            f"--configs {args.configs} picks fixed ones: give one of the two"
+        )
     for flag, values, shown in (
         ("--configs", configs, args.configs),
         ("--seeds", args.seeds, " ".join(map(str, args.seeds))),
@@ -123,7 +128,7 @@ def _make_run_env(args: argparse.Namespace, task: str):
 def _check_run_envs(args: argparse.Namespace, preset) -> None:
     """Make one env of each task (:func:`_make_run_env`: the env's own checks judge ``--width``
     and ``--height``) and check ``--configs`` against the task's fixed configurations."""
-    configs = [] if args.configs == "all" else config_list(args.configs)
+    configs = [] if args.configs in (None, "all") else config_list(args.configs)
     for task in args.task or preset.tasks:
         env = _make_run_env(args, task)
         spec = getattr(env.unwrapped, "task_spec", None)  # another EVLA/ env may have none: it checks at reset
@@ -163,7 +168,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     out = Path(args.out or f"evla-runs/{args.preset}")
     try:
         preset = _run_preset(args)
-        configs = None if args.configs == "all" else config_list(args.configs)
+        configs = None if args.configs in (None, "all") else config_list(args.configs)
         env_kwargs = _run_env_kwargs(args)
         result = run_sweep(
             preset,

@@ -184,6 +184,7 @@ def refused(capsys, monkeypatch, tmp_path, *args) -> str:
         (["--retries", "-1"], "--retries -1: the number of retries of a failed episode must be >= 0"),
         (["--rerun-failed-only"], "--rerun-failed-only keeps only some of --rerun's recordings: give --rerun DIR"),
         (["--lux", "30"], "--lux 30: preset 'smoke' has no condition at 30 lux; its levels: 200, 20"),
+        (["--random", "5", "--configs", "0,3"], "--random 5 draws random spawns in place of the fixed configurations"),
     ],
 )
 def test_run_refuses_bad_numbers_before_any_work(args, message, capsys, monkeypatch, tmp_path):

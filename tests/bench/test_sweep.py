@@ -153,6 +153,19 @@ def test_an_existing_run_needs_resume_and_the_same_plan(tmp_path):
             resume=True,
             progress=False,
         )
+    lines = (out / "results.jsonl").read_text()
+    with pytest.raises(ValueError, match=r"a resume must keep them"):  # the same jobs at another frame size
+        run_sweep(
+            TINY,
+            ["scripted_expert"],
+            out,
+            configs=[0],
+            env_kwargs={**SMALL, "width": SMALL.get("width", 346) + 2},
+            executor="inprocess",
+            resume=True,
+            progress=False,
+        )
+    assert (out / "results.jsonl").read_text() == lines  # nothing mixed in
 
 
 def test_a_malformed_results_file_names_the_line(tmp_path):

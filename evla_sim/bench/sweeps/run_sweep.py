@@ -42,8 +42,11 @@ def run_sweep(
     evaluation's name, since two of its evaluations can share one preset.
     """
     from evla_sim.policies import load_recipe
+    from evla_sim.policies.recipes import check_recipe
 
     recipes = {name: load_recipe(name) for name in policies}  # unknown names fail before any work
+    for recipe in recipes.values():  # its entry point, checkpoint config and variants' event frames
+        check_recipe(recipe, None, [v.event_frame for v in preset.variants])
     if rerun_dir is not None:
         from evla_sim.viz.rerun_io import import_rerun
 
@@ -58,11 +61,16 @@ def run_sweep(
         raise ValueError(f"{results.path} already exists: pass --resume to finish that run, or choose another --out")
     out_dir.mkdir(parents=True, exist_ok=True)
     plan_path = out_dir / "plan.json"
-    plan = {"preset": preset.name, "policies": policies, "jobs": [j.key for j in jobs]}
+    plan = {"preset": preset.name, "policies": policies, "jobs": [j.key for j in jobs], "env_kwargs": env_kwargs or {}}
     if resume and plan_path.exists():
         previous = json.loads(plan_path.read_text())
         if previous.get("jobs") != plan["jobs"]:
             raise ValueError(f"{plan_path} describes a different sweep than this command; use another --out")
+        if previous.get("env_kwargs", plan["env_kwargs"]) != plan["env_kwargs"]:  # older plans did not record them
+            raise ValueError(
+                f"{plan_path}: the sweep ran with the env arguments {previous['env_kwargs']}, this command gives "
+                f"{plan['env_kwargs']} (--width, --height, --max-episode-steps): a resume must keep them; use another --out"
+            )
     write_atomic(plan_path, json.dumps(plan, indent=1).encode())
 
     done = saved_records(results, jobs, repair=True)
