@@ -38,6 +38,8 @@ from pathlib import Path
 
 from evla_sim.bench.commands import run_compare, run_env, run_expert, run_pipeline, run_sensors, run_speed, run_table1
 from evla_sim.bench.run_command import UsageError, check_run_args, run_sweep_command
+from evla_sim.envs import TASK_IDS
+from evla_sim.values import finite_number
 
 
 def _alpha(value: str) -> float:
@@ -67,9 +69,10 @@ def _non_negative(name: str, unit: str = ""):
             number = float(value)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number{unit}; got {value!r}") from None
-        if not (number >= 0 and number < float("inf")):
-            raise argparse.ArgumentTypeError(f"{name} must be finite and >= 0{unit}; got {value!r}")
-        return number
+        try:
+            return finite_number(name, number, positive=False)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be finite and >= 0{unit}; got {value!r}") from None
 
     return parse
 
@@ -136,9 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     table1.set_defaults(func=run_table1)
 
     expert = sub.add_parser("expert", help="scripted expert through the full env: partial-credit table")
-    expert.add_argument(
-        "--task", type=_check_task, nargs="+", default=["EVLA/PickPlace-v0", "EVLA/Sorting-v0", "EVLA/Stacking-v0"]
-    )
+    expert.add_argument("--task", type=_check_task, nargs="+", default=list(TASK_IDS))
     expert.add_argument("--lux", type=_lux, nargs="+", default=[200.0, 75.0, 40.0, 20.0])
     expert.add_argument("--configs", default="all", help="fixed configurations: 'all' or e.g. 0,3,7")
     expert.add_argument("--seeds", type=int, default=0, help="run N random spawns (seeds 0..N-1) instead")

@@ -12,9 +12,10 @@ recording is reproducible and ``--resume`` knows which slots are done whatever o
 
 from __future__ import annotations
 
-import math
 import zlib
 from dataclasses import dataclass
+
+from evla_sim.values import finite_number
 
 PAPER_LUX: tuple[float, ...] = (200.0, 100.0, 75.0, 40.0)
 PAPER_EPISODES_PER_LUX: dict[str, int] = {
@@ -49,8 +50,7 @@ class EpisodeSlot:
             raise ValueError(f"arm_pose must be one of {ARM_POSES}; got {self.arm_pose!r}")
         if self.kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}; got {self.kind!r}")
-        if not (isinstance(self.lux, (int, float)) and math.isfinite(self.lux) and self.lux >= 0):
-            raise ValueError(f"lux must be a finite number >= 0; got {self.lux!r}")
+        finite_number("lux", self.lux, positive=False)
 
     @property
     def key(self) -> str:

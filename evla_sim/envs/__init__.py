@@ -20,6 +20,9 @@ ENVS = {
 }
 """Each id's entry point and task file (``tasks/<file>``)."""
 
+TASK_IDS: tuple[str, ...] = tuple(ENVS)
+"""The paper's three tasks, the ids every command defaults to."""
+
 
 def time_limit_s(task_file: str) -> float:
     """The episode time limit (s) of a task file: its ``time_limit_s``, read with the json module

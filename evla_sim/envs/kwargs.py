@@ -4,13 +4,13 @@ them. Every env kwarg is a JSON value with its unit in its name (``lux``, ``expo
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
+from evla_sim.values import finite_number as number_arg  # noqa: F401  (the envs' name for it)
 
 
 def bool_arg(name: str, value: Any) -> bool:
@@ -26,19 +26,6 @@ def int_arg(name: str, value: Any, minimum: int) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
     return int(value)
-
-
-def number_arg(name: str, value: Any, *, positive: bool) -> float:
-    """``value`` as a float if it is a finite real number (not a bool), > 0 or >= 0."""
-    ok = (
-        not isinstance(value, (bool, np.bool_))
-        and isinstance(value, (int, float, np.integer, np.floating))
-        and math.isfinite(value)
-        and (value > 0 if positive else value >= 0)
-    )
-    if not ok:
-        raise ValueError(f"{name} must be a finite number {'>' if positive else '>='} 0; got {value!r}")
-    return float(value)
 
 
 def sensor_config(

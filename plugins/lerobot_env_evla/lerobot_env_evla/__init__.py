@@ -23,11 +23,12 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 
 import evla_sim  # noqa: F401  (registers EVLA/*)
+from evla_sim.envs import TASK_IDS
 from evla_sim.events.spec import EventFrameSpec
 from evla_sim.features import ACTION_KEY, EVENT_FRAME_KEY, IMAGE_KEY, STATE_KEY
 
 PACKAGE = "lerobot_env_evla"
-TASKS = ("PickPlace-v0", "Sorting-v0", "Stacking-v0")
+TASKS = tuple(i.removeprefix("EVLA/") for i in TASK_IDS)
 
 for _task in TASKS:
     _id = f"{PACKAGE}/{_task}"

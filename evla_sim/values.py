@@ -1,0 +1,25 @@
+"""The one check of a plain number argument (an env kwarg, a plan field, a command-line value):
+finite, real, not a bool, and > 0 or >= 0, with an error that names the argument and the value.
+Every layer's number arguments go through it, so a lux level is judged the same way by the env,
+the recording plan and ``evla-bench``."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+def finite_number(name: str, value: Any, *, positive: bool) -> float:
+    """``value`` as a float if it is a finite real number (Python or numpy, not a bool), > 0
+    (``positive``) or >= 0; else ValueError naming ``name`` and ``value``."""
+    ok = (
+        not isinstance(value, (bool, np.bool_))
+        and isinstance(value, (int, float, np.integer, np.floating))
+        and math.isfinite(value)
+        and (value > 0 if positive else value >= 0)
+    )
+    if not ok:
+        raise ValueError(f"{name} must be a finite number {'>' if positive else '>='} 0; got {value!r}")
+    return float(value)
