@@ -26,7 +26,7 @@ The env must be an EVLA/* env (or wrap one): ``env.unwrapped`` exposes ``sensor_
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -205,6 +205,7 @@ def run_episode(
     event_frame: EventFrameSpec | None = None,
     max_steps: int | None = None,
     done_grace_steps: int | None = None,
+    execute: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> EpisodeOutcome:
     """Run one episode of ``env`` with ``policy``: reset, then step until the env terminates
     (success) or truncates (time limit), ``max_steps`` steps, or the policy has been done for
@@ -222,6 +223,10 @@ def run_episode(
         done_grace_steps: end the episode once ``policy.done`` has held for more than this many
             steps (None: ignore ``done``), e.g. to stop recording an expert that went home
             without success.
+        execute: maps the policy's action to the one the env executes (None: the policy's
+            own), e.g. :class:`evla_sim.data.dart.ActionNoise` for DART-style noise injection.
+            Observers see the policy's action (``on_action``, ``StepView.action``): what a
+            dataset stores as the label.
     """
     check_policy(policy)
     _check_count("max_steps", max_steps)
@@ -259,7 +264,7 @@ def run_episode(
         action = policy(policy_input(obs, task, *((frame, window) if reads_frame else (None, None))))
         for o in observers:
             o.on_action(view, action)
-        obs, reward, terminated, truncated, info = env.step(action)
+        obs, reward, terminated, truncated, info = env.step(action if execute is None else execute(action))
         steps += 1
         events += int(obs["events"].size)
         if builder is not None:

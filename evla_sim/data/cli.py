@@ -66,6 +66,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-episode-steps", type=int, default=None, help="override the tasks' time limits (control steps at 30 Hz)"
     )
+    p.add_argument(
+        "--action-noise-deg",
+        type=float,
+        default=0.0,
+        help="DART noise injection: the env executes the expert's arm targets plus Gaussian noise of this "
+        "standard deviation (degrees), the dataset stores the expert's own actions (default 0: none)",
+    )
     p.add_argument("--exposure-s", type=float, default=0.010, help="APS exposure (s)")
     p.add_argument("--no-bayer", action="store_true", help="monochrome sensor (default: RGGB colour, as in the paper)")
     p.add_argument("--device-seed", type=int, default=346, help="the simulated camera unit")
@@ -239,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
             base_seed=args.seed,
             max_attempts=args.max_attempts,
             max_episode_steps=args.max_episode_steps,
+            action_noise_deg=args.action_noise_deg,
         )
     except ValueError as err:
         print(f"evla-record: error: {err}", file=sys.stderr)

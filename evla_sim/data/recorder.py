@@ -43,6 +43,7 @@ from pathlib import Path
 
 from evla_sim.data import event_files
 from evla_sim.data.commit import STAGING_DIR, STATE_DIR, EpisodeCommit
+from evla_sim.data.dart import ActionNoise
 from evla_sim.data.features import (
     FPS,
     ROBOT_TYPE,
@@ -244,6 +245,7 @@ class Recorder:
             "episode": env.unwrapped.episode,
             "instruction": env.unwrapped.task,
             "frames": rollout["frames"],
+            "made_by": self._made_by(),
             "score": rollout["score"],
             "stages": rollout["stages"],
         }
@@ -260,9 +262,18 @@ class Recorder:
         self._commit(dataset, episode_index, rollout["events"], record)
         return record
 
+    def _made_by(self) -> dict:
+        """How an episode was made, for the journal: the policy, and the noise injected into
+        what the env executed (DART; the stored actions are the policy's own)."""
+        made = {"policy": getattr(self._policy, "name", type(self._policy).__name__)}
+        if self.settings.action_noise_deg:
+            made["executed"] = f"policy action + N(0, {self.settings.action_noise_deg:g} deg) per arm joint (DART)"
+        return made
+
     def _rollout(self, env, dataset, seed: int, options: dict) -> dict:
         """One episode through :func:`evla_sim.rollout.run_episode`, its frames added to ``dataset``."""
         writer = FrameWriter(dataset)
+        noise = self.settings.action_noise_deg
         outcome = run_episode(
             env,
             self._policy,
@@ -271,6 +282,7 @@ class Recorder:
             observers=[writer],
             event_frame=self.settings.event_frame,
             done_grace_steps=GRACE_STEPS_AFTER_EXPERT_DONE,
+            execute=ActionNoise.for_episode(noise, seed) if noise else None,
         )
         return {
             "success": outcome.is_success,

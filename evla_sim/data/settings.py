@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from evla_sim.data.plan import EpisodeSlot
 from evla_sim.events.spec import EventFrameSpec
+from evla_sim.values import finite_number
 
 RESERVED_ENV_KWARGS = ("lux", "random_arm_pose", "render_mode", "width", "height", "exposure_s", "bayer", "device_seed")
 """Env kwargs that are settings fields or set per slot, so ``env_kwargs`` may not hold them."""
@@ -30,6 +31,9 @@ class RecordingSettings:
         base_seed: mixed into every slot's seeds (a different dataset from the same plan).
         max_attempts: tries per slot before it is given up (each attempt a new seed).
         max_episode_steps: override the task's time limit (control steps); None keeps it.
+        action_noise_deg: DART-style noise injection (:mod:`evla_sim.data.dart`): the standard
+            deviation (degrees) of the Gaussian noise added to each executed arm joint target,
+            while the stored action stays the expert's; 0 (the default): none.
     """
 
     width: int = 346
@@ -42,6 +46,7 @@ class RecordingSettings:
     base_seed: int = 0
     max_attempts: int = 3
     max_episode_steps: int | None = None
+    action_noise_deg: float = 0.0
 
     def __post_init__(self):
         if self.max_episode_steps is not None and (
@@ -63,6 +68,9 @@ class RecordingSettings:
             and self.exposure_s > 0
         ):
             raise ValueError(f"exposure_s must be a finite number > 0 (seconds); got {self.exposure_s!r}")
+        object.__setattr__(
+            self, "action_noise_deg", finite_number("action_noise_deg", self.action_noise_deg, positive=False)
+        )
         if not isinstance(self.event_frame, EventFrameSpec):
             raise ValueError(f"event_frame must be an EventFrameSpec; got {self.event_frame!r}")
         object.__setattr__(self, "event_frame", self.event_frame.resolve(self.bayer))  # what is stored
@@ -78,6 +86,8 @@ class RecordingSettings:
         """Plain JSON values (the form stored in ``recording.json`` and compared on resume)."""
         d = dataclasses.asdict(self)
         d["event_frame"] = self.event_frame.to_dict()
+        if not d["action_noise_deg"]:  # datasets recorded before the option existed read the same
+            del d["action_noise_deg"]
         return json.loads(json.dumps(d))
 
     @classmethod

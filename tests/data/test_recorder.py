@@ -322,3 +322,40 @@ def test_a_killed_recording_loses_only_the_episode_in_progress(tmp_path):
     ds = _lerobot_dataset(root)
     assert ds.num_episodes == 2 and not (root / "images").exists()
     assert [r["episode_index"] for r in _journal(root)] == [0, 1]
+
+
+def test_dart_noise_moves_the_arm_while_the_stored_actions_stay_the_experts(tmp_path):
+    """With action_noise_deg, the env executes the stored action plus the episode's noise: the
+    stored states replay exactly with the noise added back and not without it, so the stored
+    action is the expert's clean one (the DART label); the journal says how it was made."""
+    from evla_sim.data.dart import ActionNoise
+
+    root = tmp_path / "dart"
+    settings = RecordingSettings(width=86, height=64, action_noise_deg=3.0)
+    slots = paper_mix([TASK], lux=(200.0,), episodes_per_lux=1, recovery_episodes=0)
+    Recorder(root, settings, repo_id=REPO).record(slots[:1], progress=False)
+    (record,) = [r for r in _journal(root) if r["status"] == "ok"]
+    assert "N(0, 3 deg) per arm joint (DART)" in record["made_by"]["executed"]
+    ds = _lerobot_dataset(root)
+    actions = np.stack([np.asarray(ds.hf_dataset[i][ACTION_KEY], np.float32) for i in range(len(ds))])
+    states = np.stack([np.asarray(ds.hf_dataset[i][STATE_KEY], np.float32) for i in range(len(ds))])
+    gaps = {}
+    for noisy in (True, False):
+        env = gym.make(record["task"], **record["env_kwargs"])
+        noise = ActionNoise.for_episode(3.0, record["seed"])
+        obs, _ = env.reset(seed=record["seed"], options=record["reset_options"])
+        seen = []
+        for a in actions:
+            seen.append(obs["state"].copy())
+            obs, *_ = env.step(noise(a) if noisy else a)
+        env.close()
+        gaps[noisy] = float(np.abs(np.stack(seen) - states).max())
+    assert gaps[True] == 0.0 and gaps[False] > 0.5, gaps  # degrees
+    assert json.loads((root / "meta" / "evla_sim" / "recording.json").read_text())["settings"]["action_noise_deg"] == 3.0
+
+
+def test_dart_noise_is_refused_unless_finite_and_not_negative():
+    for bad in (-1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="action_noise_deg must be a finite number >= 0"):
+            RecordingSettings(action_noise_deg=bad)
+    assert "action_noise_deg" not in RecordingSettings().to_dict()  # older datasets resume unchanged

@@ -288,6 +288,8 @@ class Pipeline(StudyState):
         argv += ["--lux", *(f"{lx:g}" for lx in plan.lux), "--episodes-per-lux", str(plan.episodes_per_lux)]
         argv += ["--recovery", str(plan.recovery), "--recovery-lux", f"{plan.recovery_lux:g}"]
         argv += ["--seed", str(plan.seed), "--no-progress", "--json", str(L.root / "data" / f"{plan.name}.record.json")]
+        if plan.action_noise_deg:
+            argv += ["--action-noise-deg", f"{plan.action_noise_deg:g}"]
         if status == "partial" and (out / "meta").exists():
             argv.append("--resume")
         write_stamp(stamp_path, "record", plan.name, inputs, False, previous)

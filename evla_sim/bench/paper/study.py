@@ -20,7 +20,9 @@ class DatasetPlan:
     """``evla-record`` demonstrations into ``data/<name>`` (regenerated, never committed).
 
     ``episodes_per_lux`` demonstrations per lux level (half from home, half from random arm
-    poses) plus ``recovery`` recovery episodes from random poses, at ``recovery_lux``.
+    poses) plus ``recovery`` recovery episodes from random poses, at ``recovery_lux``;
+    ``action_noise_deg`` > 0 records them with DART noise injection (``evla-record
+    --action-noise-deg``: the executed arm targets noisy, the stored actions the expert's).
     """
 
     name: str
@@ -30,9 +32,15 @@ class DatasetPlan:
     recovery_lux: float = 200.0
     task: str = PICK_PLACE
     seed: int = 0
+    action_noise_deg: float = 0.0
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The plan's fields (``action_noise_deg`` only when set, so the plans without it keep
+        their hashes)."""
+        out = asdict(self)
+        if not out["action_noise_deg"]:
+            del out["action_noise_deg"]
+        return out
 
 
 @dataclass(frozen=True)
