@@ -351,7 +351,9 @@ def test_dart_noise_moves_the_arm_while_the_stored_actions_stay_the_experts(tmp_
         env.close()
         gaps[noisy] = float(np.abs(np.stack(seen) - states).max())
     assert gaps[True] == 0.0 and gaps[False] > 0.5, gaps  # degrees
-    assert json.loads((root / "meta" / "evla_sim" / "recording.json").read_text())["settings"]["action_noise_deg"] == 3.0
+    assert (
+        json.loads((root / "meta" / "evla_sim" / "recording.json").read_text())["settings"]["action_noise_deg"] == 3.0
+    )
 
 
 def test_dart_noise_is_refused_unless_finite_and_not_negative():
