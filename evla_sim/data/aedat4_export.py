@@ -56,7 +56,7 @@ def export_episode_aedat4(root: str | Path, episode: int, out: str | Path) -> Ex
         RecordingError: ``root`` holds no evla-sim dataset, or no such episode.
         ValueError: ``out`` exists or does not end in ``.aedat4``.
     """
-    from evla_sim.real.aedat4 import Aedat4Writer, ApsFrame
+    from evla_sim.real.aedat4 import Aedat4Writer, CameraFrame
 
     root = Path(root)
     meta_file = metadata_path(root)
@@ -79,7 +79,7 @@ def export_episode_aedat4(root: str | Path, episode: int, out: str | Path) -> Ex
         for i in range(len(dataset)):  # the selected episode's frames
             item = dataset[i]
             t_us = step_time_us(int(item["frame_index"]))
-            writer.write_frame(ApsFrame(_video_frame(item), t_us, exposure_us))
+            writer.write_frame(CameraFrame(_video_frame(item), t_us, exposure_us))
             frames += 1
     last = max(step_time_us(frames - 1), int(events["t"][-1]) if events.size else 0)
     return ExportSummary(str(out), episode, int(events.size), frames, last / 1e6)

@@ -1,9 +1,9 @@
 """AEDAT4 files (iniVation's format, read and written with dv-processing) both ways: events and
 APS frames of a simulated episode out, a recording of a real DAVIS346 back in.
 
-    from evla_sim.real.aedat4 import ApsFrame, write_aedat4, read_aedat4
+    from evla_sim.real.aedat4 import CameraFrame, write_aedat4, read_aedat4
     write_aedat4("episode.aedat4", events, frames, width=346, height=260)
-    rec = read_aedat4("episode.aedat4")      # rec.events (EVENT_DTYPE), rec.frames (ApsFrame, ...)
+    rec = read_aedat4("episode.aedat4")      # rec.events (EVENT_DTYPE), rec.frames (CameraFrame, ...)
 
 Conventions (dv-processing 2.0, https://dv-processing.inivation.com):
 
@@ -11,7 +11,7 @@ Conventions (dv-processing 2.0, https://dv-processing.inivation.com):
   microseconds; ``p`` +1 ON / -1 OFF) <-> dv's ``EventStore`` (``timestamp`` int64 microseconds,
   ``polarity`` True for ON). Times are kept (up to the shift below): a simulated episode's
   start at 0 us, a real camera's on its own clock.
-* frames: an :class:`ApsFrame` (an RGB (H, W, 3) or monochrome (H, W) uint8 image and the time
+* frames: an :class:`CameraFrame` (an RGB (H, W, 3) or monochrome (H, W) uint8 image and the time
   its exposure *ends*, as the sim's APS frame at a control step) <-> a ``dv.Frame`` whose
   ``timestamp`` is the start of exposure and ``exposure`` its duration (libcaer's DAVIS frames
   carry both start- and end-of-exposure times; evla-sim writes and reads the start).
@@ -62,9 +62,11 @@ def import_dv():
 
 
 @dataclass(frozen=True)
-class ApsFrame:
-    """One APS frame: ``image`` (H, W, 3) RGB or (H, W) monochrome uint8; ``t_us`` the end of
-    its exposure and ``exposure_us`` its duration (integer microseconds)."""
+class CameraFrame:
+    """One APS frame as a camera or an AEDAT4 file delivers it: ``image`` (H, W, 3) RGB or
+    (H, W) monochrome uint8; ``t_us`` the end of its exposure and ``exposure_us`` its duration
+    (integer microseconds). The simulator's own frame, with its exposure window, is
+    :class:`evla_sim.sensors.ApsFrame`."""
 
     image: np.ndarray
     t_us: int
@@ -77,9 +79,9 @@ class ApsFrame:
         for name in ("t_us", "exposure_us"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise ValueError(f"ApsFrame.{name} must be an integer (microseconds); got {value!r}")
+                raise ValueError(f"CameraFrame.{name} must be an integer (microseconds); got {value!r}")
         if self.exposure_us < 0:
-            raise ValueError(f"ApsFrame.exposure_us must be >= 0; got {self.exposure_us}")
+            raise ValueError(f"CameraFrame.exposure_us must be >= 0; got {self.exposure_us}")
         object.__setattr__(self, "image", image)
         object.__setattr__(self, "t_us", int(self.t_us))
         object.__setattr__(self, "exposure_us", int(self.exposure_us))
@@ -94,7 +96,7 @@ class Aedat4Recording:
     """Everything of an AEDAT4 file's event and frame streams."""
 
     events: np.ndarray
-    frames: tuple[ApsFrame, ...]
+    frames: tuple[CameraFrame, ...]
     width: int
     height: int
     camera_name: str
@@ -129,7 +131,7 @@ def from_dv_events(store, time_offset_us: int = 0) -> np.ndarray:
     return out
 
 
-def to_dv_frame(dv, frame: ApsFrame, time_offset_us: int = 0):
+def to_dv_frame(dv, frame: CameraFrame, time_offset_us: int = 0):
     image = frame.image[:, :, ::-1] if frame.image.ndim == 3 else frame.image  # RGB -> BGR
     return dv.Frame(
         frame.t_us - frame.exposure_us + time_offset_us,
@@ -141,7 +143,7 @@ def to_dv_frame(dv, frame: ApsFrame, time_offset_us: int = 0):
     )
 
 
-def from_dv_frame(frame, time_offset_us: int = 0) -> ApsFrame:
+def from_dv_frame(frame, time_offset_us: int = 0) -> CameraFrame:
     image = np.asarray(frame.image)
     if image.ndim == 3 and image.shape[2] == 1:
         image = image[:, :, 0]
@@ -150,7 +152,7 @@ def from_dv_frame(frame, time_offset_us: int = 0) -> ApsFrame:
     exposure = frame.exposure
     exposure_us = round(exposure.total_seconds() * 1e6) if isinstance(exposure, datetime.timedelta) else int(exposure)
     t_us = int(frame.timestamp) + exposure_us - time_offset_us
-    return ApsFrame(np.ascontiguousarray(image, dtype=np.uint8), t_us, exposure_us)
+    return CameraFrame(np.ascontiguousarray(image, dtype=np.uint8), t_us, exposure_us)
 
 
 # --- writing --------------------------------------------------------------------------------
@@ -158,7 +160,7 @@ class Aedat4Writer:
     """Writes events and frames to a new AEDAT4 file as they come (a context manager).
 
     ``write_events`` takes time-sorted :data:`EVENT_DTYPE` arrays whose times do not go back
-    from one call to the next; ``write_frame`` takes :class:`ApsFrame` s in time order. Every
+    from one call to the next; ``write_frame`` takes :class:`CameraFrame` s in time order. Every
     time is written plus ``time_offset_us`` (>= 0), and must then be >= 0 (a frame: the start
     of its exposure). ``bayer`` (if known) records whether the camera had the colour filter.
     """
@@ -213,7 +215,7 @@ class Aedat4Writer:
         self._last_t = int(events["t"][-1])
         self.events_written += int(events.size)
 
-    def write_frame(self, frame: ApsFrame) -> None:
+    def write_frame(self, frame: CameraFrame) -> None:
         if frame.image.shape[:2] != (self.height, self.width):
             raise ValueError(
                 f"frame of {frame.image.shape[1]}x{frame.image.shape[0]} pixels in a {self.width}x{self.height} file"
@@ -244,7 +246,7 @@ class Aedat4Writer:
 def write_aedat4(
     path: str | Path,
     events: np.ndarray,
-    frames: Iterable[ApsFrame],
+    frames: Iterable[CameraFrame],
     width: int,
     height: int,
     camera_name: str = DEFAULT_CAMERA_NAME,
@@ -296,7 +298,7 @@ def iter_event_batches(recording) -> Iterator[np.ndarray]:
         yield from_dv_events(batch, offset)
 
 
-def iter_frames(recording) -> Iterator[ApsFrame]:
+def iter_frames(recording) -> Iterator[CameraFrame]:
     """The recording's APS frames, in file order."""
     if not recording.isFrameStreamAvailable():
         return
@@ -356,4 +358,4 @@ class Aedat4EpisodeWriter(RolloutObserver):
 
     def _write(self, step) -> None:
         self._writer.write_events(step.obs["events"])
-        self._writer.write_frame(ApsFrame(np.asarray(step.obs["image"]), int(step.info["t_us"]), self.exposure_us))
+        self._writer.write_frame(CameraFrame(np.asarray(step.obs["image"]), int(step.info["t_us"]), self.exposure_us))

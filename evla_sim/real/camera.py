@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from evla_sim.events.types import empty_events
-from evla_sim.real.aedat4 import ApsFrame, from_dv_events, from_dv_frame, import_dv, read_aedat4
+from evla_sim.real.aedat4 import CameraFrame, from_dv_events, from_dv_frame, import_dv, read_aedat4
 
 DAVIS346_RESOLUTION = (346, 260)
 """(width, height) of the DAVIS346 (pixels)."""
@@ -63,14 +63,14 @@ class CameraReading:
     clock's restart) and the APS frames completed in it (times likewise)."""
 
     events: np.ndarray
-    frames: tuple[ApsFrame, ...]
+    frames: tuple[CameraFrame, ...]
 
 
 class EventCameraSource:
     """Base of the sources; see the module docstring. A context manager (closes on exit)."""
 
     info: CameraInfo
-    latest_frame: ApsFrame | None = None
+    latest_frame: CameraFrame | None = None
     """The newest APS frame the source has seen (times in its own clock), also across a
     :meth:`restart_clock`; the env's reset shows it when no frame ends exactly at time 0."""
 
@@ -103,8 +103,8 @@ def _relative(events: np.ndarray, t0: int) -> np.ndarray:
     return out
 
 
-def _relative_frame(frame: ApsFrame, t0: int) -> ApsFrame:
-    return ApsFrame(frame.image, frame.t_us - t0, frame.exposure_us)
+def _relative_frame(frame: CameraFrame, t0: int) -> CameraFrame:
+    return CameraFrame(frame.image, frame.t_us - t0, frame.exposure_us)
 
 
 class Aedat4Replay(EventCameraSource):
@@ -284,9 +284,9 @@ class Davis346Live(EventCameraSource):
             _apply_biases(dv, camera, self.biases, self.bias_file)
         self._camera = camera
         self._pending_events: list[np.ndarray] = []
-        self._pending_frames: list[ApsFrame] = []
+        self._pending_frames: list[CameraFrame] = []
         self._latest_us = 0
-        self._newest_abs: ApsFrame | None = None
+        self._newest_abs: CameraFrame | None = None
 
     def set_exposure(self, exposure_s: float) -> None:
         """Change the APS exposure (s) of the running camera."""

@@ -9,7 +9,7 @@ pytest.importorskip("lerobot.robots.so_follower")
 pytest.importorskip("scservo_sdk")
 
 from evla_sim.events.types import make_events, sort_events
-from evla_sim.real.aedat4 import ApsFrame, write_aedat4
+from evla_sim.real.aedat4 import CameraFrame, write_aedat4
 from evla_sim.real.arm import ArmConfig, So100Arm, make_so100_follower
 from evla_sim.real.fake_bus import install_fake_bus, write_calibration_file
 
@@ -26,7 +26,7 @@ def synthetic_stream(rng: np.random.Generator, duration_us: int = 400_000, rate_
     frames = []
     for k in range(int(duration_us * 30 / 1e6) + 1):
         shape = (H, W, 3) if colour else (H, W)
-        frames.append(ApsFrame(rng.integers(0, 256, shape, dtype=np.uint8), round(k * 1e6 / 30), 10_000))
+        frames.append(CameraFrame(rng.integers(0, 256, shape, dtype=np.uint8), round(k * 1e6 / 30), 10_000))
     return events, frames
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from evla_sim.events.types import empty_events
-from evla_sim.real.aedat4 import Aedat4EpisodeWriter, ApsFrame, read_aedat4, write_aedat4
+from evla_sim.real.aedat4 import Aedat4EpisodeWriter, CameraFrame, read_aedat4, write_aedat4
 from tests.real.conftest import H, W, synthetic_stream
 
 
@@ -31,7 +31,7 @@ def test_colour_frames_are_stored_bgr_for_dv(tmp_path):
 
     red = np.zeros((H, W, 3), np.uint8)
     red[..., 0] = 255
-    path = write_aedat4(tmp_path / "red.aedat4", empty_events(), [ApsFrame(red, 10_000, 10_000)], W, H)
+    path = write_aedat4(tmp_path / "red.aedat4", empty_events(), [CameraFrame(red, 10_000, 10_000)], W, H)
     frame = dv.io.MonoCameraRecording(str(path)).getNextFrame()
     assert frame.image[0, 0].tolist() == [0, 0, 255] and frame.timestamp == 0  # start of exposure, no shift
 
