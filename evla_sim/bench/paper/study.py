@@ -117,10 +117,11 @@ REPLAN = {"n_action_steps": 20}
 """Every study policy predicts 40-step chunks and executes the first 20 (0.67 s at 30 Hz)
 before predicting the next: more closed-loop than the paper's synchronous whole chunks."""
 CNN = {"encoder": "cnn", "random_shift_px": 4}
-"""The 200-lux policies use the CNN encoder family (a compact GroupNorm ResNet) trained with a
-random shift of up to 4 pixels (DrQ): on the same 92 demonstrations and 4000 steps, image only
-at 200 lux succeeded in 8 of 20 episodes without the shift, as the ViT did, and in most with it
-(``benchmarks/results/competence``, ``benchmarks/results/policy_probes``)."""
+"""Image only and the adapters use the CNN encoder family (a compact GroupNorm ResNet) trained
+with a random shift of up to 4 pixels (DrQ): on the same 92 demonstrations and 4000 steps, image
+only at 200 lux succeeded in 8 of 20 episodes without the shift, as the ViT did, and in 18 with
+it; on the mix at 75 lux in 20 of 20 against the ViT's 15 (``benchmarks/results/competence``,
+``benchmarks/results/policy_probes``). The overlay stays on the ViT, which did better there."""
 EVENT_STAGE = {"train_stage": "events", "optimizer_lr": 5e-4}
 JOINT_STAGE = {"optimizer_lr": 1e-4}
 """The adapter's progressive schedule (the paper's Action -> Event -> Joint, its Tab. 5): the
@@ -174,9 +175,9 @@ POLICIES: tuple[PolicyPlan, ...] = (
         f"RetinexNet row), trained on {_MIX_TEXT}",
         {**REPLAN, "enhance": "retinex"},
     ),
-    PolicyPlan(
-        "overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", {**REPLAN, **CNN}
-    ),
+    # The overlay stays on the ViT: on the mix, the CNN with the random shift succeeded in 8 of 20
+    # at 75 lux against the ViT's 16 (p = 0.012, benchmarks/results/competence/mix_cnn).
+    PolicyPlan("overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", REPLAN),
     *_adapter_stages("adapter", _MIXED, "image_only", _MIX_TEXT),
     PolicyPlan(
         "image_only_200lux",
@@ -185,9 +186,7 @@ POLICIES: tuple[PolicyPlan, ...] = (
         f"E-VLA image-only baseline, trained on {_BRIGHT_TEXT}",
         {**REPLAN, **CNN},
     ),
-    PolicyPlan(
-        "overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", {**REPLAN, **CNN}
-    ),
+    PolicyPlan("overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", REPLAN),
     *_adapter_stages("adapter_200lux", (BRIGHT,), "image_only_200lux", _BRIGHT_TEXT),
 ) + tuple(
     # Tab. S4: one adapter per event representation (``adapter`` reads the paper's count frame),
