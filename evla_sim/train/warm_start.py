@@ -14,7 +14,8 @@ new policy that the source lacks must belong to the adapter's own modules (the e
 the fusion): a source that would leave part of the image path at random initialisation is
 refused, naming the tensors.
 
-The run records where it started in ``<out>/warm_start.json`` (the source folder, the SHA-256
+The run records where it started in ``<out>/warm_start.json`` (the source folder, relative to
+the working directory when inside it, the SHA-256
 of its weights file, what was loaded and what is new), which ``--export`` copies into
 ``training.json``.
 """
@@ -85,12 +86,21 @@ def warm_start(policy: EvlaPolicy, source: str | Path) -> dict:
         )
     policy.load_state_dict(weights, strict=False)  # copies, converting float16 exports to the policy's dtype
     return {
-        "source": str(source),
+        "source": _shown(source),
         "weights_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
         "loaded_tensors": len(weights),
         "new_tensors": len(new),
         "new_parameters": sum(target[k].numel() for k in new),
     }
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the working directory when inside it (a checkout's
+    ``policies/checkpoints/...``), so that a committed record names no machine's folders."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def write_record(out: str | Path, record: dict) -> None:

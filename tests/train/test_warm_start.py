@@ -29,7 +29,8 @@ def saved(tmp_path, config, seed=1, name="source"):
     return policy, tmp_path / name
 
 
-def test_an_adapter_from_an_image_only_policy_acts_as_that_policy(tmp_path):
+def test_an_adapter_from_an_image_only_policy_acts_as_that_policy(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the record names a source inside the working directory relatively
     image_only, source = saved(tmp_path, tiny("image"))
     adapter = make(tiny("adapter"), seed=7)
     record = warm_start(adapter, source)
@@ -38,7 +39,7 @@ def test_an_adapter_from_an_image_only_policy_acts_as_that_policy(tmp_path):
         {k: v for k, v in batch.items() if k in image_only.config.image_keys or k == STATE_KEY}
     )
     assert torch.equal(adapter.predict_action_chunk(batch), want)
-    assert record["loaded_tensors"] == len(image_only.state_dict())
+    assert record["source"] == "source" and record["loaded_tensors"] == len(image_only.state_dict())
     assert record["new_parameters"] == sum(p.numel() for _, p in adapter.model.encoder.adapter_named_parameters())
 
 
