@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from evla_sim.data.plan import EpisodeSlot
 from evla_sim.events.spec import EventFrameSpec
+from evla_sim.sensors.config import MAX_EXPOSURE_S
 from evla_sim.values import finite_number
 
 RESERVED_ENV_KWARGS = ("lux", "random_arm_pose", "render_mode", "width", "height", "exposure_s", "bayer", "device_seed")
@@ -68,6 +69,10 @@ class RecordingSettings:
             and self.exposure_s > 0
         ):
             raise ValueError(f"exposure_s must be a finite number > 0 (seconds); got {self.exposure_s!r}")
+        if self.exposure_s > MAX_EXPOSURE_S:  # the sensor's own limit, checked before any env is made
+            raise ValueError(f"exposure_s must be at most {MAX_EXPOSURE_S:g} s; got {self.exposure_s!r}")
+        if isinstance(self.device_seed, bool) or not isinstance(self.device_seed, int) or self.device_seed < 0:
+            raise ValueError(f"device_seed must be an integer >= 0; got {self.device_seed!r}")
         object.__setattr__(
             self, "action_noise_deg", finite_number("action_noise_deg", self.action_noise_deg, positive=False)
         )

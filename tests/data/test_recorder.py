@@ -356,8 +356,27 @@ def test_dart_noise_moves_the_arm_while_the_stored_actions_stay_the_experts(tmp_
     )
 
 
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"exposure_s": 5.0}, "exposure_s must be at most 1 s; got 5.0"),
+        ({"device_seed": -1}, "device_seed must be an integer >= 0; got -1"),
+    ],
+)
+def test_settings_the_sensor_would_refuse_are_refused_before_any_episode(changes, message, capsys):
+    from evla_sim.data.cli import main
+
+    with pytest.raises(ValueError, match=message):
+        RecordingSettings(**changes)
+    flag, value = next(iter(changes.items()))
+    assert main(["--out", "never", f"--{flag.replace('_', '-')}", str(value), "--plan"]) == 2  # --plan too
+    assert message in capsys.readouterr().err
+
+
 def test_dart_noise_is_refused_unless_finite_and_not_negative():
     for bad in (-1.0, float("nan"), True):
         with pytest.raises(ValueError, match="action_noise_deg must be a finite number >= 0"):
             RecordingSettings(action_noise_deg=bad)
     assert "action_noise_deg" not in RecordingSettings().to_dict()  # older datasets resume unchanged
+    with pytest.raises(ValueError, match="device_seed must be an integer >= 0; got 1.5"):
+        RecordingSettings(device_seed=1.5)
