@@ -3,9 +3,9 @@
     python benchmarks/replay_episode.py benchmarks/results/lowlight/results.jsonl \
         "EVLA/PickPlace-v0|75 lux|scripted_expert||config=0|seed=0"
 
-Reads the row (its env id and arguments, reset seed and options, policy recipe and event-frame
-variant), checks that the recipe is the one the row was made with (its SHA-256), runs the
-episode through :func:`evla_sim.rollout.run_episode` as ``evla-bench run`` does, and compares
+Reads the row's job (task, condition, policy recipe, event-frame variant, configuration, seed,
+env arguments), checks that the recipe is the one the row was made with (its SHA-256), runs the
+episode again with ``evla-bench run``'s own episode runner, and compares
 steps, score, success and the DVS event count. Exit 0 when all four match, 1 (printing both
 values) when one differs, 2 on bad input.
 
@@ -36,27 +36,29 @@ def find_row(path: Path, key: str) -> dict:
 
 
 def replay(row: dict) -> dict:
-    """The row's episode run again: its :data:`FIELDS`."""
-    import gymnasium as gym
+    """The row's episode run again by the sweep's own episode runner
+    (:func:`evla_sim.bench.sweeps.sweep.run_job`): its :data:`FIELDS`."""
+    from evla_sim.bench.sweeps.presets import Condition, Variant
+    from evla_sim.bench.sweeps.sweep import Job, run_job
+    from evla_sim.policies import load_recipe
 
-    import evla_sim  # noqa: F401  (registers EVLA/*)
-    from evla_sim.policies import load_recipe, make_policy
-    from evla_sim.rollout import run_episode
-
-    job = row["job"]
-    recipe = load_recipe(job["policy"])
-    if recipe.sha256 != row["recipe_sha256"]:
+    j = row["job"]
+    sha = load_recipe(j["policy"]).sha256
+    if sha != row["recipe_sha256"]:
         raise ValueError(
-            f"recipe {job['policy']!r} has changed since the row was made (SHA-256 {recipe.sha256[:12]} "
+            f"recipe {j['policy']!r} has changed since the row was made (SHA-256 {sha[:12]} "
             f"against the row's {row['recipe_sha256'][:12]}): the episode cannot reproduce"
         )
-    env = gym.make(row["env_id"], **row["env_kwargs"])
-    try:
-        policy = make_policy(recipe, env, job["variant"]["event_frame"])  # as evla_sim.bench.sweeps.sweep.run_job
-        outcome = run_episode(env, policy, seed=row["seed"], options=row["options"])
-    finally:
-        env.close()
-    return {"steps": outcome.steps, "score": outcome.score, "is_success": outcome.is_success, "events": outcome.events}
+    job = Job(
+        j["task"],
+        Condition(**j["condition"]),
+        j["policy"],
+        Variant(**j["variant"]),
+        j["config"],
+        j["seed"],
+        j["env_kwargs"],
+    )
+    return {f: run_job(job)[f] for f in FIELDS}
 
 
 def main(argv: list[str] | None = None) -> int:
