@@ -261,7 +261,7 @@ def run_episode(
         if max_steps is not None and steps >= max_steps:
             end = "max steps"
             break
-        action = policy(policy_input(obs, task, *((frame, window) if reads_frame else (None, None))))
+        action = policy(policy_input(obs, task, frame, window) if reads_frame else policy_input(obs, task, None))
         for o in observers:
             o.on_action(view, action)
         obs, reward, terminated, truncated, info = env.step(action if execute is None else execute(action))

@@ -10,7 +10,6 @@ from typing import Any
 import numpy as np
 
 from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
-from evla_sim.values import finite_number as number_arg  # noqa: F401  (the envs' name for it)
 
 
 def bool_arg(name: str, value: Any) -> bool:

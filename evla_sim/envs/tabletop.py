@@ -25,7 +25,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from evla_sim.envs.kwargs import bool_arg, int_arg, number_arg, sensor_config
+from evla_sim.envs.kwargs import bool_arg, int_arg, sensor_config
 from evla_sim.envs.spaces import EventArray, EventSpace
 from evla_sim.events.types import empty_events
 from evla_sim.robot import CONTROL_HZ, step_time_us
@@ -33,6 +33,7 @@ from evla_sim.sensors import Davis346
 from evla_sim.sim import so100
 from evla_sim.sim.camera import RenderSchedule, WristCamera, rotation_angle_rad
 from evla_sim.sim.timing import PHYSICS_DT_S, SUBSTEPS_PER_CONTROL  # SUBSTEPS_PER_CONTROL re-exported
+from evla_sim.values import finite_number
 
 SETTLE_STEPS = 100
 """Physics steps run at reset with the arm held at its initial pose (0.2 s)."""
@@ -75,8 +76,8 @@ class TabletopEnv(gym.Env):
         random_arm_pose: bool = False,
         render_mode: str | None = None,
     ):
-        lux = number_arg("lux", lux, positive=False)
-        exposure_s = number_arg("exposure_s", exposure_s, positive=True)  # ApsConfig checks <= 1 s
+        lux = finite_number("lux", lux, positive=False)
+        exposure_s = finite_number("exposure_s", exposure_s, positive=True)  # ApsConfig checks <= 1 s
         width, height = int_arg("width", width, 1), int_arg("height", height, 1)
         bayer, aps_noise, dvs_noise = (
             bool_arg(n, v) for n, v in (("bayer", bayer), ("aps_noise", aps_noise), ("dvs_noise", dvs_noise))
@@ -84,7 +85,7 @@ class TabletopEnv(gym.Env):
         device_seed = int_arg("device_seed", device_seed, 0)
         min_renders_per_step = int_arg("min_renders_per_step", min_renders_per_step, 1)
         max_renders_per_step = int_arg("max_renders_per_step", max_renders_per_step, 1)
-        px_per_render = number_arg("px_per_render", px_per_render, positive=True)
+        px_per_render = finite_number("px_per_render", px_per_render, positive=True)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}; got {render_mode!r}")
         self.lux = lux

@@ -128,9 +128,10 @@ class Pipeline(StudyState):
         """The training children; ``recording`` maps the datasets recorded in the same schedule
         to their children's names (a training waits for those)."""
         plans = [self.study.policy(n) for n in names] if names else list(self.study.policies)
-        children, training = [], {p.name for p in plans if self.policy_status(p) != "done"}
+        statuses = {p.name: self.policy_status(p) for p in plans}  # each reads and hashes its stamps once
+        children, training = [], {name for name, status in statuses.items() if status != "done"}
         for plan in plans:
-            status = self.policy_status(plan)
+            status = statuses[plan.name]
             if status == "done":
                 self._sync_recipe(plan)
                 continue
