@@ -23,6 +23,7 @@ import numpy as np
 
 from evla_sim.data.event_files import read_episode_events
 from evla_sim.data.features import IMAGE_KEY
+from evla_sim.data.integrity import dataset_problems
 from evla_sim.data.metadata import RecordingError, metadata_path
 from evla_sim.data.writer import import_lerobot_dataset
 from evla_sim.robot import step_time_us
@@ -62,6 +63,9 @@ def export_episode_aedat4(root: str | Path, episode: int, out: str | Path) -> Ex
     meta_file = metadata_path(root)
     if not meta_file.is_file():
         raise RecordingError(f"{root} holds no evla-sim dataset (no {meta_file.relative_to(root)})")
+    problems = dataset_problems(root)
+    if problems:
+        raise RecordingError(f"{root} is damaged: " + "; ".join(problems))
     meta = json.loads(meta_file.read_text())
     info = json.loads((root / "meta" / "info.json").read_text())
     total = int(info["total_episodes"])

@@ -63,7 +63,7 @@ class SortingEnv(TaskSpecEnv):
     threshold mismatch, PRNU, DSNU), ``sensor_overrides`` ({"aps": {...}, "dvs": {...}} of
     ApsConfig/DvsConfig fields), ``min_renders_per_step``/``max_renders_per_step``/
     ``px_per_render`` (1/8/2.0: the adaptive render rate), ``random_arm_pose`` (False),
-    ``render_mode`` (None or "rgb_array").
+    ``render_mode`` (None, "rgb_array" or "human": a pygame window, the ``human`` extra).
     A bad value raises ValueError naming it; the switches take only True or False (a string such
     as "no" is an error, not True).
 

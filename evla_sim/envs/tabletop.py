@@ -57,7 +57,7 @@ class TabletopEnv(gym.Env):
     after a ``reset()`` that raised) raises RuntimeError too.
     """
 
-    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array", "human"], "render_fps": CONTROL_HZ}
 
     def __init__(
         self,
@@ -90,6 +90,11 @@ class TabletopEnv(gym.Env):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}; got {render_mode!r}")
         self.lux = lux
         self.render_mode = render_mode
+        self._window = None  # "human": made now, so a missing pygame is an error at make time
+        if render_mode == "human":
+            from evla_sim.envs.window import HumanWindow
+
+            self._window = HumanWindow(width, height, CONTROL_HZ, type(self).__name__)
         self.random_arm_pose = bool_arg("random_arm_pose", random_arm_pose)
         self.sensor_config = sensor_config(
             width, height, exposure_s, bayer, aps_noise, dvs_noise, device_seed, sensor_overrides
@@ -208,6 +213,8 @@ class TabletopEnv(gym.Env):
         result = self.evaluate()
         obs = self._observation(empty_events())
         self._episode_started = True
+        if self._window is not None:
+            self._window.show(self._last_render)
         return obs, self._info(result, renders=1, n_events=0)
 
     def step(self, action):
@@ -225,10 +232,14 @@ class TabletopEnv(gym.Env):
         result = self.evaluate()
         reward = result["score"] - score_before
         obs = self._observation(events)
+        if self._window is not None:
+            self._window.show(self._last_render)
         return obs, reward, result["is_success"], False, self._info(result, renders, events.size)
 
     def render(self):
-        """The last wrist-camera render as (H, W, 3) uint8, before the sensor (for videos)."""
+        """The last wrist-camera render as (H, W, 3) uint8, before the sensor (for videos);
+        None for ``render_mode="human"``, whose window ``reset()`` and ``step()`` redraw
+        (:mod:`evla_sim.envs.window`), and for no render mode."""
         if self.render_mode == "rgb_array":
             return None if self._image is None else self._last_render.copy()
         return None
@@ -242,6 +253,8 @@ class TabletopEnv(gym.Env):
         if self.sensor is not None:
             self.sensor.close()
         self.camera.close()
+        if self._window is not None:
+            self._window.close()
         super().close()
 
     # --- internals -------------------------------------------------------------------------

@@ -16,6 +16,9 @@ FUSION_INPUTS = {
 }
 """The image inputs of each fusion mode, in the order the model uses them."""
 
+FUSIONS = tuple(FUSION_INPUTS)
+"""The fusion modes: image only, the overlay, the adapter and the events-only probe."""
+
 
 def image_keys_for(fusion: str) -> tuple[str, ...]:
     """The image inputs a fusion mode reads, in the order the model uses them (KeyError for an

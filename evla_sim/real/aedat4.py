@@ -28,6 +28,7 @@ when a file is read or written.
 from __future__ import annotations
 
 import datetime
+import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -277,7 +278,21 @@ def open_recording(path: str | Path):
     try:
         return dv.io.MonoCameraRecording(str(path))
     except RuntimeError as err:
-        raise ValueError(f"{path} is not a readable AEDAT4 recording: {err}") from None
+        raise ValueError(f"{path} is not a readable AEDAT4 recording: {dv_reason(err)}") from None
+
+
+def dv_reason(err: Exception) -> str:
+    """The reason in a dv-processing C++ exception's message, without the source location line
+    and the native stack trace that follow it (dv-processing 1.7 appends both)."""
+    lines = str(err).split("\n")
+    if "Stacktrace:" in lines:
+        lines = lines[: lines.index("Stacktrace:")]
+    lines = [line for line in lines if line.strip() and not _SOURCE_LINE.match(line)]
+    return " ".join(line.strip() for line in lines) or str(err).strip()
+
+
+_SOURCE_LINE = re.compile(r"^\S+\.(?:hpp|cpp|h)\(\d+\): ")
+"""The first line of a dv-processing exception: ``file.hpp(313): function signature``."""
 
 
 def time_offset_of(recording, stream: str) -> int:

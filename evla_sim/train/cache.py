@@ -68,6 +68,7 @@ from tqdm import tqdm
 from evla_sim.data.commit import STATE_DIR
 from evla_sim.data.event_files import EventStore
 from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, IMAGE_KEY, STATE_KEY
+from evla_sim.data.integrity import dataset_problems
 from evla_sim.data.metadata import metadata_path
 from evla_sim.events.spec import EventFrameBuilder, EventFrameSpec
 from evla_sim.policies.evla.configuration_evla import DARK_IMAGE_KEY, EVENT_FRAME_KEY, OVERLAY_KEY, EvlaConfig
@@ -128,7 +129,9 @@ def dark_frame_settings(config: EvlaConfig) -> dict | None:
 
 
 def read_recording(root: Path) -> dict:
-    """The dataset's ``recording.json`` (DatasetError naming the folder if absent)."""
+    """The dataset's ``recording.json``, after checking that the dataset has the features training
+    reads and is whole (:func:`~evla_sim.data.integrity.dataset_problems`); DatasetError naming
+    the folder, the missing features, or each problem with its file."""
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(f"dataset folder {str(root)!r} does not exist")
@@ -137,18 +140,22 @@ def read_recording(root: Path) -> dict:
         raise DatasetError(
             f"{str(root)!r} holds no evla-record dataset (no meta/info.json or {meta.relative_to(root)})"
         )
+    info = json.loads((root / "meta" / "info.json").read_text())
+    missing = [k for k in (IMAGE_KEY, EVENTS_INDEX_KEY, STATE_KEY, ACTION_KEY) if k not in info.get("features", {})]
+    if missing:
+        raise DatasetError(f"dataset {str(root)!r} lacks the features {missing}")
+    problems = dataset_problems(root)
+    if problems:
+        raise DatasetError(f"dataset {str(root)!r} is damaged: " + "; ".join(problems))
     return json.loads(meta.read_text())
 
 
 def open_dataset(root: Path):
-    """The LeRobotDataset at ``root`` (local files only), after checking its features."""
+    """The LeRobotDataset at ``root`` (local files only) and its ``recording.json``, for a dataset
+    that :func:`read_recording` has checked."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    recording = read_recording(root)
-    info = json.loads((Path(root) / "meta" / "info.json").read_text())
-    missing = [k for k in (IMAGE_KEY, EVENTS_INDEX_KEY, STATE_KEY, ACTION_KEY) if k not in info.get("features", {})]
-    if missing:
-        raise DatasetError(f"dataset {str(root)!r} lacks the features {missing}")
+    recording = json.loads(metadata_path(root).read_text())
     return LeRobotDataset(recording.get("repo_id", "evla-sim/local"), root=root), recording
 
 
@@ -281,8 +288,8 @@ def build_cache(
     (decoded once; see the module docstring).
 
     Raises:
-        DatasetError: a dataset folder or one of its needed features is missing, or a folder is
-            given twice.
+        DatasetError: a dataset folder or one of its needed features is missing, a dataset is
+            damaged (:func:`read_recording`), or a folder is given twice.
     """
     roots, cache_root = dataset_roots(datasets), Path(cache_root)
     for root in roots:

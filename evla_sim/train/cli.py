@@ -20,11 +20,13 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
+from evla_sim.policies.inputs import FUSIONS
+from evla_sim.train.lr_schedule import LR_SCHEDULES
 
-from evla_sim.policies.evla.configuration_evla import FUSIONS, EvlaConfig
-from evla_sim.train.loop import LR_SCHEDULES
+if TYPE_CHECKING:  # torch and LeRobot load in seconds: only once the arguments are known good
+    from evla_sim.policies.evla.configuration_evla import EvlaConfig
 
 
 class UsageError(ValueError):
@@ -103,6 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
 def make_config(args: argparse.Namespace, recordings: list[dict]) -> EvlaConfig:
     """The EvlaConfig of the command line: defaults < --config-json < explicit options. The
     event input defaults to the datasets' stored event-frame spec (UsageError if they differ)."""
+    import torch
+
+    from evla_sim.policies.evla.configuration_evla import EvlaConfig
+
     fields: dict = {}
     if args.config_json is not None:
         if not args.config_json.is_file():
@@ -142,9 +148,15 @@ def make_config(args: argparse.Namespace, recordings: list[dict]) -> EvlaConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from evla_sim.policies.evla.configuration_evla import EvlaConfig
     from evla_sim.train.cache import DatasetError, build_cache, dataset_roots, read_recording
     from evla_sim.train.loop import DivergedError, check_new_run, checkpoint_dirs, train
 
+    for flag, path in (("--out", args.out), ("--export", args.export), ("--cache-dir", args.cache_dir)):
+        if path is not None and path.exists() and not path.is_dir():
+            raise UsageError(f"{flag} {str(path)!r} is a file; it must name a folder (new, or one of its own)")
     if not args.resume:
         try:
             check_new_run(args.out)
@@ -159,11 +171,6 @@ def run(args: argparse.Namespace) -> int:
             weights_file(args.init_from)
         except WarmStartError as err:
             raise UsageError(str(err)) from None
-    torch.set_num_threads(args.threads or os.cpu_count() or 1)
-    try:
-        recordings = [read_recording(root) for root in dataset_roots(args.dataset)]
-    except DatasetError as err:
-        raise UsageError(f"--dataset: {err}") from None
     if args.resume:
         given = [
             flag
@@ -184,6 +191,12 @@ def run(args: argparse.Namespace) -> int:
         found = checkpoint_dirs(args.out)
         if not found:
             raise UsageError(f"--resume: no checkpoint in {str(args.out / 'checkpoints')!r}")
+    torch.set_num_threads(args.threads or os.cpu_count() or 1)
+    try:
+        recordings = [read_recording(root) for root in dataset_roots(args.dataset)]
+    except DatasetError as err:
+        raise UsageError(f"--dataset: {err}") from None
+    if args.resume:
         config = EvlaConfig.from_pretrained(found[-1] / "pretrained_model", local_files_only=True)
         config.device = args.device or "cpu"
     else:

@@ -1,6 +1,7 @@
 """EVLA/PickPlace-v0: physics, sensor wiring, stages, reset, vector envs, the expert."""
 
 import functools
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -154,6 +155,29 @@ def test_random_arm_pose_option_moves_the_arm():
 def test_bad_kwargs_are_named(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make(**kwargs)
+
+
+def test_human_render_mode_draws_each_step_in_a_window(monkeypatch):
+    """``render_mode="human"`` (Gymnasium's convention: the env draws during reset and step,
+    ``render()`` returns None), headless through SDL's dummy video driver."""
+    pygame = pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    env = make(render_mode="human")
+    obs, _ = env.reset(seed=0, options={"config": 0})
+    env.step(hold(obs))
+    assert env.render() is None
+    shown = pygame.surfarray.array3d(pygame.display.get_surface())  # (W, H, 3)
+    np.testing.assert_array_equal(np.swapaxes(shown, 0, 1), env.unwrapped._last_render)
+    assert shown.shape == (SMALL["width"], SMALL["height"], 3) and shown.any()
+    env.close()
+    assert not pygame.display.get_init()
+
+
+def test_human_render_mode_without_pygame_fails_at_make(monkeypatch):
+    """It used to fail only at the first reset(), inside Gymnasium's HumanRendering wrapper."""
+    monkeypatch.setitem(sys.modules, "pygame", None)  # import pygame -> ImportError
+    with pytest.raises(gym.error.DependencyNotInstalled, match=r"render_mode='human'.*evla-sim\[human\]"):
+        make(render_mode="human")
 
 
 def test_bad_reset_options_are_named():

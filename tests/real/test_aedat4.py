@@ -50,6 +50,12 @@ def test_bad_input_is_named(tmp_path):
     (tmp_path / "junk.aedat4").write_bytes(b"not a file")
     with pytest.raises(ValueError, match="not a readable AEDAT4"):
         read_aedat4(tmp_path / "junk.aedat4")
+    # a valid version line then garbage: dv-processing's message carries a 30-line native stack
+    (tmp_path / "torn.aedat4").write_bytes(b"#!AER-DAT4.0\r\n" + np.random.default_rng(0).bytes(5000))
+    with pytest.raises(ValueError, match="not a readable AEDAT4") as raised:
+        read_aedat4(tmp_path / "torn.aedat4")
+    assert "Stacktrace" not in str(raised.value) and "\n" not in str(raised.value)
+    assert "End-Of-File" in str(raised.value)
 
 
 def test_a_sim_rollout_exports_exactly(tmp_path):

@@ -252,6 +252,59 @@ def test_the_cli_reports_bad_config_fields(dataset, tmp_path, capsys):
     assert "no_such_field" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "damage, named",
+    [
+        ("data/chunk-000/file-001.parquet", "data/chunk-000/file-001.parquet"),
+        ("videos/observation.images.wrist/chunk-000/file-000.mp4", "file-000.mp4"),
+        ("events/chunk-000/episode_000001.npy", "episode_000001.npy"),
+        ("meta/stats.json", "meta/stats.json"),
+        ("journal", "episodes.jsonl"),
+        ("pending", "evla-record --resume"),
+    ],
+)
+def test_a_damaged_dataset_is_refused_naming_the_file(dataset, tmp_path, capsys, damage, named):
+    """A lost data or video file made LeRobot try the Hugging Face Hub (offline: a network
+    traceback), a lost stats.json a TypeError, a truncated journal trained silently."""
+    copy = tmp_path / "demos"
+    shutil.copytree(dataset, copy)
+    if damage == "journal":  # the last episode's record lost
+        journal = copy / "meta" / "evla_sim" / "episodes.jsonl"
+        lines = journal.read_text().splitlines(keepends=True)
+        journal.write_text("".join(lines[:-1]))
+    elif damage == "pending":  # a kill during an episode's save
+        (copy / "meta" / "evla_sim" / "pending").mkdir()
+        (copy / "meta" / "evla_sim" / "pending" / "READY").write_bytes(b"")
+    else:
+        (copy / damage).unlink()
+    assert main(["--dataset", str(copy), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "is damaged" in err and named in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()  # refused before any work
+
+
+def test_an_output_that_is_a_file_is_refused(dataset, tmp_path, capsys):
+    taken = tmp_path / "taken"
+    taken.write_text("a user's file")
+    for flag in ("--out", "--export", "--cache-dir"):
+        argv = ["--dataset", str(dataset), "--out", str(tmp_path / "o"), flag, str(taken)]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert flag in err and str(taken) in err and "is a file" in err
+    assert taken.read_text() == "a user's file"
+
+
+def test_argument_errors_come_before_torch_and_lerobot_load():
+    """``evla-train``'s argument errors took 15-20 s to appear: the module imported torch and
+    LeRobot before parsing."""
+    import subprocess
+    import sys
+
+    code = "import sys, evla_sim.train.cli; print(sorted({'torch', 'lerobot'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
 def test_a_trained_checkpoint_drives_the_env(dataset, tmp_path, capsys):
     cfg = tmp_path / "cfg.json"
     cfg.write_text(json.dumps({**TINY, "n_action_steps": 3}))

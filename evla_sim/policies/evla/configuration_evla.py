@@ -39,9 +39,8 @@ from evla_sim.features import (  # noqa: F401  (re-exported for the family's mod
     OVERLAY_KEY,
     STATE_KEY,
 )
-from evla_sim.policies.inputs import ACTION_DIM, STATE_DIM, image_keys_for
+from evla_sim.policies.inputs import ACTION_DIM, FUSIONS, STATE_DIM, image_keys_for
 
-FUSIONS = ("image", "overlay", "adapter", "events")
 PATCH_EMBEDS = ("conv_stem", "linear")
 POOLINGS = ("flatten", "mean", "spatial_softmax")
 ENCODERS = ("vit", "cnn")
