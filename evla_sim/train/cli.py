@@ -65,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path, help="output folder (checkpoints, loss.csv, loss.png)")
     p.add_argument("--fusion", choices=FUSIONS, default=None, help="default: the --config-json's, else image")
     p.add_argument("--steps", type=_positive_int, default=2000, help="total training steps")
-    p.add_argument("--batch-size", type=_positive_int, default=32)
+    p.add_argument("--batch-size", type=_positive_int, default=None, help="default: 32; on --resume, the run's")
     p.add_argument("--lr", type=_positive_float, default=None, help="AdamW learning rate (default: the config's)")
     p.add_argument("--checkpoint-every", type=_positive_int, default=500, help="steps between checkpoints")
     p.add_argument("--seed", type=int, default=None, help="default: the --config-json's, else 0")
@@ -226,7 +226,7 @@ def run(args: argparse.Namespace) -> int:
     if args.export is not None:
         from evla_sim.train.export import export_policy, training_summary
 
-        summary = training_summary(args.out, cache, args.batch_size, result.lr_schedule)
+        summary = training_summary(args.out, cache, result.batch_size, result.lr_schedule)
         export_policy(result.checkpoint, args.export, summary, run=args.out)
         print(f"evla-train: exported {result.checkpoint} to {args.export}", file=sys.stderr)
     print(

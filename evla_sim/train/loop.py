@@ -52,6 +52,7 @@ from evla_sim.train.cache import TrainingCache
 from evla_sim.train.lr_schedule import LR_SCHEDULES, learning_rate
 from evla_sim.train.warm_start import warm_start, write_record
 
+DEFAULT_BATCH_SIZE = 32
 CHECKPOINTS = "checkpoints"
 MODEL_DIR = "pretrained_model"
 STATE_FILE = "training_state.pt"
@@ -60,8 +61,8 @@ STATE_FILE = "training_state.pt"
 @dataclass
 class TrainResult:
     """What a run did: its last step, the newest checkpoint's model folder, the losses of this
-    process's steps, seconds per step spent in data and in the model, and the learning-rate
-    schedule."""
+    process's steps, seconds per step spent in data and in the model, the learning-rate
+    schedule and the batch size."""
 
     step: int
     checkpoint: Path | None
@@ -69,6 +70,7 @@ class TrainResult:
     data_s: float
     model_s: float
     lr_schedule: str = "cosine"
+    batch_size: int = DEFAULT_BATCH_SIZE
 
 
 class DivergedError(RuntimeError):
@@ -125,14 +127,28 @@ def _set_rng_state(policy: EvlaPolicy, state: dict) -> None:
 
 
 def save_checkpoint(
-    out: Path, step: int, policy, pre, post, optimizer, keep: int = 2, lr_schedule: str = "cosine"
+    out: Path,
+    step: int,
+    policy,
+    pre,
+    post,
+    optimizer,
+    keep: int = 2,
+    lr_schedule: str = "cosine",
+    batch_size: int = DEFAULT_BATCH_SIZE,
 ) -> Path:
     """Write the step's checkpoint atomically (temporary folder, then rename); returns its model folder."""
     final = Path(out) / CHECKPOINTS / f"{step:06d}"
     with atomic_folder(final) as tmp:
         save_evla_checkpoint(tmp / MODEL_DIR, policy, pre, post)
         torch.save(
-            {"step": step, "optimizer": optimizer.state_dict(), "rng": _rng_state(policy), "lr_schedule": lr_schedule},
+            {
+                "step": step,
+                "optimizer": optimizer.state_dict(),
+                "rng": _rng_state(policy),
+                "lr_schedule": lr_schedule,
+                "batch_size": batch_size,
+            },
             tmp / STATE_FILE,
         )
     for old in checkpoint_dirs(out)[:-keep]:
@@ -207,7 +223,7 @@ def train(
     config: EvlaConfig,
     out: str | Path,
     steps: int,
-    batch_size: int = 32,
+    batch_size: int | None = None,
     checkpoint_every: int = 500,
     resume: bool = False,
     progress: bool = True,
@@ -223,6 +239,9 @@ def train(
             ``optimizer_weight_decay`` included); ignored on resume, where the checkpoint's is used.
         out: the output folder (module docstring); without ``resume`` it may hold no checkpoints
             (ValueError, :func:`check_new_run`).
+        batch_size: samples per step; None: the checkpoint's on resume, else
+            :data:`DEFAULT_BATCH_SIZE`. A resumed run refuses another one (its batches would
+            no longer follow the uninterrupted run's). It is stored in each checkpoint.
         resume: continue from the newest checkpoint in ``out`` (ValueError if there is none).
         stop_after: stop after this many steps of this process (tests: a simulated kill).
         lr_schedule: one of :data:`LR_SCHEDULES` (:func:`learning_rate`, over ``steps``); None:
@@ -256,6 +275,10 @@ def train(
         if lr_schedule is not None and lr_schedule != saved:
             raise ValueError(f"--resume: the run uses lr_schedule {saved!r}; got {lr_schedule!r}")
         lr_schedule = saved
+        saved_batch = state.get("batch_size")  # None: a checkpoint from before it was stored
+        if batch_size is not None and saved_batch is not None and batch_size != saved_batch:
+            raise ValueError(f"--resume: the run uses batch size {saved_batch}; got {batch_size}")
+        batch_size = batch_size or saved_batch
     else:
         torch.manual_seed(config.seed)
         policy = EvlaPolicy(config)
@@ -264,6 +287,9 @@ def train(
         policy = policy.to(config.device)
         pre, post = make_evla_pre_post_processors(config, cache.stats)
     lr_schedule = lr_schedule or "cosine"
+    batch_size = batch_size or DEFAULT_BATCH_SIZE
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise ValueError(f"batch_size must be an integer >= 1; got {batch_size!r}")
     missing = sorted(set(config.image_keys) - set(cache.images))
     if missing:
         raise ValueError(f"the cache at {str(cache.path)!r} lacks {missing} for fusion={config.fusion!r}")
@@ -310,7 +336,9 @@ def train(
                 if bad is not None:
                     what = f"non-finite weights in {bad!r} (loss {value:.6g})"
                     raise _diverged(step + 1, what, lr, config, lr_schedule, out)
-                last = save_checkpoint(out, step + 1, policy, pre, post, optimizer, lr_schedule=lr_schedule)
+                last = save_checkpoint(
+                    out, step + 1, policy, pre, post, optimizer, lr_schedule=lr_schedule, batch_size=batch_size
+                )
     finally:
         bar.close()
     _write_losses(csv_path, rows)
@@ -318,4 +346,4 @@ def train(
     done = len(losses) or 1
     if last is None and checkpoint_dirs(out):  # nothing left to train: the newest checkpoint stands
         last = checkpoint_dirs(out)[-1] / MODEL_DIR
-    return TrainResult(end, last, losses, data_s / done, model_s / done, lr_schedule)
+    return TrainResult(end, last, losses, data_s / done, model_s / done, lr_schedule, batch_size)

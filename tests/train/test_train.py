@@ -367,6 +367,12 @@ def test_an_export_is_half_precision_and_acts_as_the_checkpoint(dataset, tmp_pat
     assert not torch.equal(a, b) and torch.allclose(a, b, atol=2e-2)
     assert main([*argv, "--steps", "6", "--resume", "--lr-schedule", "constant"]) == 2
     assert "lr_schedule 'cosine'" in capsys.readouterr().err
+    other_batch = [a if a != "8" else "16" for a in argv]  # the batches would no longer be the run's
+    assert main([*other_batch, "--steps", "6", "--resume"]) == 2
+    assert "batch size 8; got 16" in capsys.readouterr().err
+    no_batch = argv[:6] + argv[8:]  # without --batch-size a resumed run keeps its own
+    assert main([*no_batch, "--steps", "6", "--resume", "--export", str(export)]) == 0
+    assert json.loads((export / "training.json").read_text())["batch_size"] == 8
 
 
 class _Spy:
