@@ -23,6 +23,12 @@ ENVS = {
 TASK_IDS: tuple[str, ...] = tuple(ENVS)
 """The paper's three tasks, the ids every command defaults to."""
 
+STUDY_EPISODE_STEPS: dict[str, int] = {"EVLA/PickPlace-v0": 600}
+"""The study's episode cut per task (control steps; Pick-Place: 600 = 20 s, about 2.6 times the
+scripted expert's mean episode of ~230 steps), shorter than the registered time limit so that a
+stuck policy costs 20 s rather than 60: ``evla-bench pipeline``'s evaluations and
+``lerobot-eval --env.type=evla``'s default. Tasks without one run to their time limit."""
+
 
 def time_limit_s(task_file: str) -> float:
     """The episode time limit (s) of a task file: its ``time_limit_s``, read with the json module

@@ -64,3 +64,20 @@ def make_flaky(env, event_frame, fail_if: str):
     if Path(fail_if).exists():
         raise RuntimeError(f"flaky policy: {fail_if} exists")
     return for_env(env)
+
+
+class GivesUp(FrameProbe):
+    """Acts as the expert for ``steps`` control steps, then raises (an episode that fails)."""
+
+    def __init__(self, env, event_frame, log_dir: str, steps: int = 3):
+        super().__init__(env, event_frame, log_dir)
+        self.steps = steps
+
+    def __call__(self, obs):
+        if len(self.frames) >= self.steps:
+            raise RuntimeError(f"the probe gives up after {self.steps} steps\nsecond line, not shown")
+        return super().__call__(obs)
+
+
+def make_giving_up(env, event_frame, log_dir, steps=3):
+    return GivesUp(env, event_frame, log_dir, steps)

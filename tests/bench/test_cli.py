@@ -230,6 +230,17 @@ def write_recipe(folder, name="probe", **fields) -> str:
     return str(path)
 
 
+def test_run_prints_each_failed_episodes_reason_on_the_console(capsys, tmp_path):
+    """The console used to say only "[1 failed]"; the reason was in results.json alone."""
+    path = write_recipe(tmp_path, "gives_up", entry_point="tests.bench.probe_policy:make_giving_up")
+    argv = ["run", "--preset", "smoke", "--no-progress", "--executor", "inprocess", "--configs", "0,5",
+            "--lux", "200", "--width", "86", "--height", "64", "--policy", path, "--out", str(tmp_path / "run")]  # fmt: skip
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "failed episodes, by reason:\n  2 episodes: RuntimeError: the probe gives up after 3 steps" in err
+    assert "second line" not in err
+
+
 @pytest.mark.parametrize(
     "fields, reason",
     [

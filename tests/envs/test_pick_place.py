@@ -223,15 +223,18 @@ def test_scripted_expert_solves_a_fixed_configuration(lux, config):
     expert.reset()
     picked_at = None
     total_events = 0
+    summed_reward = 0.0
     for step in range(900):
-        obs, _reward, terminated, _truncated, info = env.step(expert(obs))
+        obs, reward, terminated, _truncated, info = env.step(expert(obs))
         total_events += obs["events"].size
+        summed_reward += reward
         if info["stages"]["picked"] and picked_at is None:
             picked_at = step
             assert info["score"] == 0.5 and not info["is_success"]
         if terminated:
             break
     assert info["is_success"] and info["score"] == 1.0 and picked_at is not None
+    assert summed_reward == pytest.approx(info["score"])  # lerobot-eval's avg_sum_reward is the partial credit
     assert total_events > 10_000  # its motion drives the event camera
     env.close()
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from evla_sim.envs import STUDY_EPISODE_STEPS
+
 PICK_PLACE = "EVLA/PickPlace-v0"
 
 
@@ -85,8 +87,8 @@ class PolicyPlan:
 class EvaluationPlan:
     """An ``evla-bench run`` of ``preset`` for ``policies`` (recipe names) into
     ``benchmarks/results/<name>``: the fixed configurations ``configs`` (None: all 10) x
-    ``seeds``, each episode cut at ``max_episode_steps`` (600 = 20 s, about twice the scripted
-    expert's episode); ``variants`` keeps only the preset's rows of those labels and ``lux`` its
+    ``seeds``, each episode cut at ``max_episode_steps`` (the study's cut,
+    :data:`evla_sim.envs.STUDY_EPISODE_STEPS`); ``variants`` keeps only the preset's rows of those labels and ``lux`` its
     columns at those levels (all if empty)."""
 
     name: str
@@ -94,7 +96,7 @@ class EvaluationPlan:
     policies: tuple[str, ...]
     seeds: tuple[int, ...] = (0, 1)
     variants: tuple[str, ...] = ()
-    max_episode_steps: int = 600
+    max_episode_steps: int = STUDY_EPISODE_STEPS[PICK_PLACE]
     lux: tuple[float, ...] = ()
     configs: tuple[int, ...] | None = None
 

@@ -93,6 +93,23 @@ def format_tables(summary: dict) -> str:
     return "\n\n".join(blocks)
 
 
+def format_failures(records: list[dict], limit: int = 5) -> str:
+    """The failed episodes' reasons for the console, one line per distinct reason (the first
+    line of its error) with how many episodes it failed, the most frequent first, at most
+    ``limit`` lines then a count of the rest; empty if none failed."""
+    reasons: dict[str, int] = {}
+    for record in records:
+        if record.get("status") == "failed":
+            text = str(record.get("error") or "no error recorded").strip()
+            first = text.splitlines()[0] if text else "no error recorded"
+            reasons[first] = reasons.get(first, 0) + 1
+    ranked = sorted(reasons.items(), key=lambda item: -item[1])
+    lines = [f"  {n} episode{'s' if n > 1 else ''}: {reason}" for reason, n in ranked[:limit]]
+    if len(ranked) > limit:
+        lines.append(f"  ... and {len(ranked) - limit} other reasons (results.jsonl: each failed record's 'error')")
+    return "\n".join(["failed episodes, by reason:", *lines]) if lines else ""
+
+
 def to_csv(summary: dict) -> str:
     buf = io.StringIO()
     writer = csv.writer(buf)

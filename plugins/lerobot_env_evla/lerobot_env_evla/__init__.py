@@ -23,7 +23,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 
 import evla_sim  # noqa: F401  (registers EVLA/*)
-from evla_sim.envs import TASK_IDS
+from evla_sim.envs import STUDY_EPISODE_STEPS, TASK_IDS
 from evla_sim.events.spec import EventFrameSpec
 from evla_sim.features import ACTION_KEY, EVENT_FRAME_KEY, IMAGE_KEY, STATE_KEY
 
@@ -51,7 +51,14 @@ class EvlaEnvConfig(EnvConfig):
     ``event_representation`` (the :class:`~evla_sim.events.EventFrameSpec`; the paper's count of
     the newest 2000 events by default); ``width``, ``height`` (the camera, 346x260 by default);
     ``fixed_config`` (0..9: one of the task's fixed evaluation configurations at every reset;
-    None: random spawns from the seed); ``episode_length`` (steps; None: the task's limit).
+    None: random spawns from the seed); ``episode_length`` (control steps; None: the study's cut,
+    :data:`evla_sim.envs.STUDY_EPISODE_STEPS`, 600 for Pick-Place as ``evla-bench`` scores it,
+    else the task's time limit).
+
+    ``lerobot-eval`` reports ``pc_success`` (``info["is_success"]``) and ``avg_sum_reward``: the
+    env's reward is the step's gain in the paper's partial credit, so an episode's summed reward
+    is its partial-credit score (0-1) and ``avg_sum_reward`` x 100 is the partial credit in
+    percent that ``evla-bench`` reports.
     """
 
     task: str | None = "PickPlace-v0"
@@ -74,6 +81,9 @@ class EvlaEnvConfig(EnvConfig):
         if name not in TASKS:
             raise ValueError(f"EvlaEnvConfig.task must be one of {TASKS} (or EVLA/<task>); got {self.task!r}")
         self.task = name
+        length = self.episode_length
+        if length is not None and (isinstance(length, bool) or not isinstance(length, int) or length < 1):
+            raise ValueError(f"EvlaEnvConfig.episode_length must be an integer >= 1 or None; got {length!r}")
         self.event_spec()  # validates the event-frame fields
         image = PolicyFeature(type=FeatureType.VISUAL, shape=(self.height, self.width, 3))
         self.features = {
@@ -112,6 +122,7 @@ class EvlaEnvConfig(EnvConfig):
         }
         if self.exposure_s is not None:
             kwargs["exposure_s"] = float(self.exposure_s)
-        if self.episode_length is not None:
-            kwargs["max_episode_steps"] = int(self.episode_length)
+        steps = self.episode_length or STUDY_EPISODE_STEPS.get(f"EVLA/{self.task}")
+        if steps is not None:
+            kwargs["max_episode_steps"] = int(steps)
         return kwargs
