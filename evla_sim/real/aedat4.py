@@ -40,6 +40,17 @@ from evla_sim.events.types import EVENT_DTYPE, empty_events, validate_events
 from evla_sim.rollout import RolloutObserver
 
 OFFSET_KEY = "evla_time_offset_us"
+DESCRIPTION_KEY = "description"
+
+
+def offset_description(time_offset_us: int) -> str:
+    """The streams' description in a file whose times are shifted (DV tools show it)."""
+    return (
+        f"written by evla-sim: every timestamp is the episode's time + {time_offset_us} us "
+        f"({OFFSET_KEY}); the episode starts at {time_offset_us} us, its first APS exposure at 0"
+    )
+
+
 """Stream-metadata key of the shift of a file's times (microseconds; see the module docstring)."""
 
 BAYER_KEY = "evla_bayer"
@@ -190,6 +201,8 @@ class Aedat4Writer:
         config = dv.io.MonoCameraWriter.DAVISConfig(camera_name, (self.width, self.height))
         for stream in ("events", "frames"):
             config.addStreamMetadata(stream, (OFFSET_KEY, str(self.time_offset_us)))
+            if self.time_offset_us:  # what a DV user sees in the file's stream info
+                config.addStreamMetadata(stream, (DESCRIPTION_KEY, offset_description(self.time_offset_us)))
         if bayer is not None:
             config.addStreamMetadata("frames", (BAYER_KEY, "true" if bayer else "false"))
         self._writer = dv.io.MonoCameraWriter(str(self.path), config)

@@ -82,6 +82,13 @@ def test_export_aedat4_holds_the_episodes_events(recorded, tmp_path, capsys):
     assert np.array_equal(rec.events, read_episode_events(root, 1))
     assert [f.t_us for f in rec.frames] == [step_time_us(i) for i in range(5)]
     assert all(f.exposure_us == 10_000 and f.image.shape == (260, 346, 3) for f in rec.frames)
+    # a plain dv-processing reader sees the times shifted by the exposure, and the file says so
+    import dv_processing as dv
+
+    plain = dv.io.MonoCameraRecording(str(out))
+    assert plain.getNextFrame().timestamp == 0  # the reset frame's exposure starts the file
+    description = plain.getStreamMetadataValue("events", "description")
+    assert "+ 10000 us" in description and "evla_time_offset_us" in description
     # the APS frames are the dataset's (lossy AV1 video) frames as LeRobot decodes them, exactly
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
