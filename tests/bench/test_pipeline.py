@@ -96,6 +96,13 @@ def test_the_pipeline_resumes_after_a_kill_skips_what_is_done_and_reruns_what_ch
     assert [r["status"] for r in changed.status()] == ["done", "stale", "stale"]
     changed.run(stages=("train", "evaluate"), jobs=1, workers=1)
     assert [r["status"] for r in changed.status()] == ["done", "done", "done"]
+    rescored = json.loads((layout.results("tiny_eval") / "results.json").read_text())
+    assert rescored["episodes"] == 2 and rescored["episodes_this_invocation"] == 1  # only the retrained policy's
+
+    def expert_episode(summary):
+        return [r for r in summary["records"] if r["job"]["policy"] == "scripted_expert"]
+
+    assert expert_episode(rescored) == expert_episode(results)  # kept as it was (its wall time, its pid)
     assert json.loads((layout.checkpoint("tiny_image") / "training.json").read_text())["steps"] == 6
     moved = sorted(p.name for p in layout.stale.iterdir())
     assert any(m.startswith("train-tiny_image-") for m in moved) and any(

@@ -41,6 +41,7 @@ import time
 from pathlib import Path
 
 from evla_sim.bench.paper import study
+from evla_sim.bench.paper.carry_over import carry_over, reusable_policies
 from evla_sim.bench.paper.pipeline_processes import Child, PipelineError, child_env, run_children
 from evla_sim.bench.paper.stamps import (
     CHECKPOINT_EVERY,
@@ -181,12 +182,18 @@ class Pipeline(StudyState):
             if status == "done":
                 continue
             folder = self.layout.results(plan.name)
+            inputs = self.evaluation_inputs(plan)
+            kept = 0
             if status == "stale":
+                old_inputs = (read_stamp(folder / STAMP) or {}).get("inputs")
                 moved = move_stale(self.layout, "results", plan.name, [folder])
                 self.say(f"results {plan.name} were made from other inputs; moved them to {moved[0].parent}")
-            inputs = self.evaluation_inputs(plan)
+                reusable = reusable_policies(old_inputs, inputs)
             previous = (read_stamp(folder / STAMP) or {}).get("seconds", 0.0) if status == "partial" else 0.0
             write_stamp(folder / STAMP, "evaluate", plan.name, inputs, False, previous)
+            if status == "stale" and reusable:
+                kept = carry_over(moved[0] / "results.jsonl", folder / "results.jsonl", reusable)
+                self.say(f"kept {kept} episodes of the unchanged {', '.join(reusable)} (carry_over)")
             retried = ResultsFile(folder / "results.jsonl").drop_failed() if status == "partial" else 0
             self.say(
                 f"evaluating {plan.name} ("
@@ -202,7 +209,7 @@ class Pipeline(StudyState):
                     **sweep_arguments(plan),
                     executor="pool",
                     workers=workers,
-                    resume=status == "partial",
+                    resume=status == "partial" or kept > 0,
                     progress=self.progress,
                     label=plan.name,
                 )
