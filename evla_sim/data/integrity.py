@@ -19,6 +19,12 @@ from evla_sim.records import ResultsFile
 REQUIRED_META = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
 """LeRobot's metadata files, each written on every saved episode (LeRobot dataset format v3.0)."""
 
+
+class DatasetError(ValueError):
+    """A dataset that cannot be used (a missing folder, feature, file or metadata); the message
+    names the value."""
+
+
 MAX_LISTED = 5
 """Missing files named per problem (then a count)."""
 

@@ -22,7 +22,7 @@ manifest hash):
 * ``<image key>.npy``: (N, 3, H, W) uint8, one per ``config.image_keys``;
 * ``observation.images.wrist_dark.npy`` (``DARK_IMAGE_KEY``), adapter fusion with
   ``image_dropout > 0`` only: (N, 3, H, W) uint8, each frame's dark twin for image dropout (see
-  "Dark frames" below); the manifest's ``dark_frames`` says how each dataset's were made;
+  :mod:`evla_sim.train.dark_frames`); the manifest's ``dark_frames`` says how each dataset's were made;
 * ``state.npy`` (N, 6) float32, ``action.npy`` (N, chunk, 6) float32 (LeRobot SO100 units,
   not normalised), ``action_is_pad.npy`` (N, chunk) bool (True past the episode's end, where
   the chunk repeats the last action, as LeRobot pads), ``episode_index.npy`` (N,) int64: the
@@ -32,19 +32,6 @@ manifest hash):
 Several datasets (for example one per illuminance, recorded side by side, or sim and real
 recordings) are concatenated in the order given; each keeps its own sensor settings (colour
 filter, resolution), and its event input is rebuilt from its own raw events.
-
-Dark frames. The adapter's image dropout replaces a sample's APS frame by what the sensor
-would show of the same scene in the dark. For each frame, the full-resolution decoded APS frame
-(before resizing) is re-simulated by :func:`evla_sim.sensors.relight.relight_aps_frame` at a lux
-drawn uniformly from ``config.dark_dropout_lux`` (one generator per dataset and episode, seeded
-with :data:`DARK_FRAME_SEED`, the dataset's position and the episode index: a rebuild gives the
-same frames), from the episode's recorded lux (the journal ``meta/evla_sim/episodes.jsonl``;
-lux is per episode, not per frame) through the dataset's camera (``recording.json``'s
-``sensor``: colour filter, APS settings, device seed), then passed through the same
-:func:`~evla_sim.policies.evla.processor_evla.observation_to_model_input` as the lit frame. The
-cache never brightens: where the drawn lux is at or above the episode's, the dark frame is the
-lit frame itself. A dataset without a simulated sensor (a real recording) gets all-zero dark
-frames, the policy's fallback (manifest: each ``datasets`` entry's ``dark_frames``).
 
 A cache is written into a temporary folder and renamed into place, so a killed build leaves
 no half cache; a changed dataset or setting gives another key and so a new build.
@@ -65,33 +52,22 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from evla_sim.data.commit import STATE_DIR
 from evla_sim.data.event_files import EventStore
 from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, IMAGE_KEY, STATE_KEY
-from evla_sim.data.integrity import dataset_problems
+from evla_sim.data.integrity import DatasetError, dataset_problems
 from evla_sim.data.metadata import metadata_path
 from evla_sim.events.spec import EventFrameBuilder, EventFrameSpec
 from evla_sim.policies.evla.configuration_evla import DARK_IMAGE_KEY, EVENT_FRAME_KEY, OVERLAY_KEY, EvlaConfig
 from evla_sim.policies.evla.processor_evla import observation_to_model_input
-from evla_sim.records import ResultsFile
 from evla_sim.robot import step_time_us
-from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
-from evla_sim.sensors.relight import relight_aps_frame
+from evla_sim.train.dark_frames import DarkFrames, dark_frame_settings, dark_frame_source, to_uint8
 
 CACHE_FORMAT = 3
 """Bumped when the cache layout or its contents change (old caches are then rebuilt).
 3: the adapter's dark frames (``DARK_IMAGE_KEY``)."""
 
-DARK_FRAME_SEED = 346
-"""Seeds the dark frames' lux draws and sensor noise (module docstring), with each dataset's
-position and episode index; part of the cache key."""
-
 VIDEO_BLOCK = 64
 """Frames decoded per ``decode_video_frames`` call (bounds memory on long episodes)."""
-
-
-class DatasetError(ValueError):
-    """The dataset cannot be trained on (missing folder, feature or metadata); names the value."""
 
 
 def _file_identity(root: Path) -> list[list]:
@@ -118,14 +94,6 @@ def input_settings(config: EvlaConfig) -> dict:
         "chunk_size": config.chunk_size,
         "dark_frames": dark_frame_settings(config),
     }
-
-
-def dark_frame_settings(config: EvlaConfig) -> dict | None:
-    """What the dark frames depend on (None: the config's training uses none: a fusion other
-    than ``adapter``, or ``image_dropout=0``)."""
-    if config.fusion != "adapter" or config.image_dropout <= 0:
-        return None
-    return {"lux": list(config.dark_dropout_lux), "seed": DARK_FRAME_SEED}
 
 
 def read_recording(root: Path) -> dict:
@@ -412,96 +380,9 @@ def _cache_dataset(ds, recording, table, store, config, images, action_all, pad_
                     obs["event_frame"] = builder.frame(t_us)
             model_input = observation_to_model_input(obs, config)
             for k in keys:
-                images[k][row0 + row] = _to_uint8(model_input[k])
+                images[k][row0 + row] = to_uint8(model_input[k])
             if dark is not None:
                 dark.write(row0 + row, obs, int(episode), dark_rng)
             bar.update(1)
         chunks, pads = _action_chunks(np.asarray(table[ACTION_KEY][rows], np.float32), config.chunk_size)
         action_all[row0 + rows], pad_all[row0 + rows] = chunks, pads
-
-
-def _to_uint8(chw: torch.Tensor) -> np.ndarray:
-    """A model input (3, H, W) float32 ``uint8 / 255`` back to its uint8 values (lossless)."""
-    return chw.mul(255.0).round_().to(torch.uint8).numpy()
-
-
-def dark_frame_source(root: Path, recording: dict) -> tuple[Davis346Config | None, dict[int, float], str | None]:
-    """(camera, lux by episode index, why not) for relighting a dataset's frames: the simulated
-    camera of ``recording.json``'s ``sensor`` and each saved episode's lux from the journal
-    (``meta/evla_sim/episodes.jsonl``). A dataset without a simulated sensor (a real recording:
-    its ``sensor`` has no APS settings) gives (None, {}, the reason). DatasetError for a
-    malformed sensor entry."""
-    sensor = recording.get("sensor")
-    if not isinstance(sensor, dict) or "aps" not in sensor:
-        return None, {}, "no simulated sensor in recording.json (a real recording?): black frames"
-    try:
-        camera = Davis346Config(
-            **{k: v for k, v in sensor.items() if k not in ("aps", "dvs")},
-            aps=ApsConfig(**sensor["aps"]),
-            dvs=DvsConfig(**sensor.get("dvs", {})),
-        )
-    except (TypeError, ValueError) as err:
-        raise DatasetError(
-            f"dataset {str(root)!r}: recording.json's sensor {sensor!r} is not a camera: {err}"
-        ) from None
-    journal = ResultsFile(Path(root) / STATE_DIR / "episodes.jsonl").load()
-    lux = {int(r["episode_index"]): float(r["lux"]) for r in journal.values() if r["status"] == "ok" and "lux" in r}
-    return camera, lux, None
-
-
-class DarkFrames:
-    """Writes the dark frames of one dataset into the cache's ``out`` array (module docstring,
-    "Dark frames"): relit by :func:`~evla_sim.sensors.relight.relight_aps_frame` where the
-    dataset has a simulated ``camera``, all-zero (``reason``) where it has none."""
-
-    def __init__(
-        self,
-        out: np.ndarray,
-        config: EvlaConfig,
-        camera: Davis346Config | None,
-        lux_by_episode: dict[int, float],
-        reason: str | None,
-        position: int,
-    ):
-        self.out, self.config, self.camera = out, config, camera
-        self.lux_by_episode, self.reason, self.position = lux_by_episode, reason, position
-        self.low_lux, self.high_lux = config.dark_dropout_lux
-        self.drawn_lux: list[float] = []
-
-    def episode_rng(self, episode: int) -> np.random.Generator:
-        """The episode's generator (lux draws, then sensor noise, frame by frame)."""
-        return np.random.default_rng([DARK_FRAME_SEED, self.position, episode])
-
-    def source_lux(self, episode: int) -> float:
-        if episode not in self.lux_by_episode:
-            raise DatasetError(
-                f"episode {episode} has no lux in the dataset's journal (meta/evla_sim/episodes.jsonl): "
-                f"its dark frames cannot be relit"
-            )
-        return self.lux_by_episode[episode]
-
-    def write(self, row: int, obs: dict, episode: int, rng: np.random.Generator) -> None:
-        """The dark twin of ``obs`` (the frame's model observation, full-resolution ``image``)
-        at cache row ``row``."""
-        if self.camera is None:
-            self.out[row] = 0
-            return
-        lux = float(rng.uniform(self.low_lux, self.high_lux))
-        source = self.source_lux(episode)
-        image = obs["image"]
-        if lux < source:  # the cache never brightens: at or above the episode's lux the frame stays
-            image = relight_aps_frame(np.ascontiguousarray(image), source, lux, rng, self.camera)
-        self.drawn_lux.append(min(lux, source))
-        self.out[row] = _to_uint8(observation_to_model_input({**obs, "image": image}, self.config)[IMAGE_KEY])
-
-    def describe(self) -> dict:
-        """The manifest entry: how this dataset's dark frames were made."""
-        if self.camera is None:
-            return {"source": "black", "reason": self.reason}
-        drawn = np.asarray(self.drawn_lux, np.float64)
-        return {
-            "source": "relit",
-            "bayer": self.camera.bayer,
-            "episode_lux": sorted(set(self.lux_by_episode.values())),
-            "mean_lux": round(float(drawn.mean()), 3) if drawn.size else None,
-        }

@@ -17,7 +17,8 @@ from evla_sim.policies.evla.modeling_evla import EvlaModel, EvlaPolicy
 from evla_sim.policies.evla.processor_evla import make_evla_pre_post_processors, observation_to_model_input
 from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
 from evla_sim.sensors.relight import relight_aps_frame
-from evla_sim.train.cache import CACHE_FORMAT, DARK_FRAME_SEED, DatasetError, build_cache, dark_frame_source
+from evla_sim.train.cache import CACHE_FORMAT, DatasetError, build_cache
+from evla_sim.train.dark_frames import DARK_FRAME_SEED, dark_frame_source
 from evla_sim.train.loop import train
 
 TASK = "EVLA/PickPlace-v0"

@@ -1,0 +1,129 @@
+"""The training cache's dark frames: the adapter's image dropout seen as the sensor would see it.
+
+The adapter's image dropout replaces a sample's APS frame by what the sensor
+would show of the same scene in the dark. For each frame, the full-resolution decoded APS frame
+(before resizing) is re-simulated by :func:`evla_sim.sensors.relight.relight_aps_frame` at a lux
+drawn uniformly from ``config.dark_dropout_lux`` (one generator per dataset and episode, seeded
+with :data:`DARK_FRAME_SEED`, the dataset's position and the episode index: a rebuild gives the
+same frames), from the episode's recorded lux (the journal ``meta/evla_sim/episodes.jsonl``;
+lux is per episode, not per frame) through the dataset's camera (``recording.json``'s
+``sensor``: colour filter, APS settings, device seed), then passed through the same
+:func:`~evla_sim.policies.evla.processor_evla.observation_to_model_input` as the lit frame. The
+cache never brightens: where the drawn lux is at or above the episode's, the dark frame is the
+lit frame itself. A dataset without a simulated sensor (a real recording) gets all-zero dark
+frames, the policy's fallback (manifest: each ``datasets`` entry's ``dark_frames``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from evla_sim.data.commit import STATE_DIR
+from evla_sim.data.integrity import DatasetError
+from evla_sim.policies.evla.configuration_evla import IMAGE_KEY, EvlaConfig
+from evla_sim.policies.evla.processor_evla import observation_to_model_input
+from evla_sim.records import ResultsFile
+from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
+from evla_sim.sensors.relight import relight_aps_frame
+
+DARK_FRAME_SEED = 346
+"""Seeds the dark frames' lux draws and sensor noise (module docstring), with each dataset's
+position and episode index; part of the cache key."""
+
+
+def dark_frame_settings(config: EvlaConfig) -> dict | None:
+    """What the dark frames depend on (None: the config's training uses none: a fusion other
+    than ``adapter``, or ``image_dropout=0``)."""
+    if config.fusion != "adapter" or config.image_dropout <= 0:
+        return None
+    return {"lux": list(config.dark_dropout_lux), "seed": DARK_FRAME_SEED}
+
+
+def to_uint8(chw: torch.Tensor) -> np.ndarray:
+    """A model input (3, H, W) float32 ``uint8 / 255`` back to its uint8 values (lossless)."""
+    return chw.mul(255.0).round_().to(torch.uint8).numpy()
+
+
+def dark_frame_source(root: Path, recording: dict) -> tuple[Davis346Config | None, dict[int, float], str | None]:
+    """(camera, lux by episode index, why not) for relighting a dataset's frames: the simulated
+    camera of ``recording.json``'s ``sensor`` and each saved episode's lux from the journal
+    (``meta/evla_sim/episodes.jsonl``). A dataset without a simulated sensor (a real recording:
+    its ``sensor`` has no APS settings) gives (None, {}, the reason). DatasetError for a
+    malformed sensor entry."""
+    sensor = recording.get("sensor")
+    if not isinstance(sensor, dict) or "aps" not in sensor:
+        return None, {}, "no simulated sensor in recording.json (a real recording?): black frames"
+    try:
+        camera = Davis346Config(
+            **{k: v for k, v in sensor.items() if k not in ("aps", "dvs")},
+            aps=ApsConfig(**sensor["aps"]),
+            dvs=DvsConfig(**sensor.get("dvs", {})),
+        )
+    except (TypeError, ValueError) as err:
+        raise DatasetError(
+            f"dataset {str(root)!r}: recording.json's sensor {sensor!r} is not a camera: {err}"
+        ) from None
+    journal = ResultsFile(Path(root) / STATE_DIR / "episodes.jsonl").load()
+    lux = {int(r["episode_index"]): float(r["lux"]) for r in journal.values() if r["status"] == "ok" and "lux" in r}
+    return camera, lux, None
+
+
+class DarkFrames:
+    """Writes the dark frames of one dataset into the cache's ``out`` array (module docstring,
+    "Dark frames"): relit by :func:`~evla_sim.sensors.relight.relight_aps_frame` where the
+    dataset has a simulated ``camera``, all-zero (``reason``) where it has none."""
+
+    def __init__(
+        self,
+        out: np.ndarray,
+        config: EvlaConfig,
+        camera: Davis346Config | None,
+        lux_by_episode: dict[int, float],
+        reason: str | None,
+        position: int,
+    ):
+        self.out, self.config, self.camera = out, config, camera
+        self.lux_by_episode, self.reason, self.position = lux_by_episode, reason, position
+        self.low_lux, self.high_lux = config.dark_dropout_lux
+        self.drawn_lux: list[float] = []
+
+    def episode_rng(self, episode: int) -> np.random.Generator:
+        """The episode's generator (lux draws, then sensor noise, frame by frame)."""
+        return np.random.default_rng([DARK_FRAME_SEED, self.position, episode])
+
+    def source_lux(self, episode: int) -> float:
+        if episode not in self.lux_by_episode:
+            raise DatasetError(
+                f"episode {episode} has no lux in the dataset's journal (meta/evla_sim/episodes.jsonl): "
+                f"its dark frames cannot be relit"
+            )
+        return self.lux_by_episode[episode]
+
+    def write(self, row: int, obs: dict, episode: int, rng: np.random.Generator) -> None:
+        """The dark twin of ``obs`` (the frame's model observation, full-resolution ``image``)
+        at cache row ``row``."""
+        if self.camera is None:
+            self.out[row] = 0
+            return
+        lux = float(rng.uniform(self.low_lux, self.high_lux))
+        source = self.source_lux(episode)
+        image = obs["image"]
+        if lux < source:  # the cache never brightens: at or above the episode's lux the frame stays
+            image = relight_aps_frame(np.ascontiguousarray(image), source, lux, rng, self.camera)
+        self.drawn_lux.append(min(lux, source))
+        self.out[row] = to_uint8(observation_to_model_input({**obs, "image": image}, self.config)[IMAGE_KEY])
+
+    def describe(self) -> dict:
+        """The manifest entry: how this dataset's dark frames were made."""
+        if self.camera is None:
+            return {"source": "black", "reason": self.reason}
+        drawn = np.asarray(self.drawn_lux, np.float64)
+        return {
+            "source": "relit",
+            "bayer": self.camera.bayer,
+            "episode_lux": sorted(set(self.lux_by_episode.values())),
+            "mean_lux": round(float(drawn.mean()), 3) if drawn.size else None,
+        }
