@@ -63,7 +63,9 @@ class ResultsFile:
         return len(records) - len(kept)
 
     def append(self, record: dict) -> None:
-        """Add one record as a line of its own (see :meth:`_end_last_line`), flushed and fsynced."""
+        """Add one record as a line of its own (see :meth:`_end_last_line`), flushed and fsynced;
+        the file and its folder are made if missing."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._end_last_line()
         with open(self.path, "a") as f:
             f.write(json.dumps(record) + "\n")

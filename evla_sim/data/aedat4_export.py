@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from evla_sim.data.attach_events import edited_dataset_hint
 from evla_sim.data.event_files import read_episode_events
 from evla_sim.data.features import IMAGE_KEY
 from evla_sim.data.integrity import dataset_problems
@@ -62,7 +63,9 @@ def export_episode_aedat4(root: str | Path, episode: int, out: str | Path) -> Ex
     root = Path(root)
     meta_file = metadata_path(root)
     if not meta_file.is_file():
-        raise RecordingError(f"{root} holds no evla-sim dataset (no {meta_file.relative_to(root)})")
+        raise RecordingError(
+            f"{root} holds no evla-sim dataset (no {meta_file.relative_to(root)})" + edited_dataset_hint(root)
+        )
     problems = dataset_problems(root)
     if problems:
         raise RecordingError(f"{root} is damaged: " + "; ".join(problems))

@@ -8,6 +8,7 @@ Usage::
     evla-record --out data/dark --lux 20 --episodes-per-lux 6 --recovery 0   # any lux levels
     evla-record --out data/demos --plan               # print the plan, record nothing
     evla-record export-aedat4 --dataset data/demos --episode 0 --out ep0.aedat4
+    evla-record attach-events --dataset data/demos_edited --source data/demos
     evla-record --real --port /dev/ttyACM0 --leader-port /dev/ttyACM1 --out data/real \\
         --instruction "Pick up the red cube and place it in the cup." --episodes 10
 
@@ -24,6 +25,10 @@ follower, the wrist DAVIS346 films) in exactly this dataset format; see
 ``export-aedat4`` writes one recorded episode's raw events and APS frames to an AEDAT4 file
 (iniVation's DV format, through dv-processing: the ``real`` extra); see
 :mod:`evla_sim.data.aedat4_export`.
+
+``attach-events`` gives a dataset that ``lerobot-edit-dataset`` wrote from evla-sim datasets
+(``delete_episodes``, ``split``, ``merge``: they copy neither the raw events nor
+``meta/evla_sim/``) those files back; see :mod:`evla_sim.data.attach_events`.
 
 Read the dataset with LeRobot (``LeRobotDataset(repo_id, root=OUT)``) and the raw events with
 ``evla_sim.data.EventStore(OUT)``. Exit status: 0 done, 2 bad arguments or output folder,
@@ -212,12 +217,40 @@ def export_aedat4_main(argv: list[str]) -> int:
     return 0
 
 
+def _attach_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="evla-record attach-events",
+        description="Give a dataset that LeRobot's edit tools wrote (lerobot-edit-dataset delete_episodes, split, "
+        "merge) the raw events and evla-sim metadata of the evla-sim dataset(s) it was made from.",
+    )
+    p.add_argument("--dataset", required=True, help="the dataset lerobot-edit-dataset wrote")
+    p.add_argument("--source", required=True, nargs="+", help="the evla-sim dataset(s) it was made from")
+    return p
+
+
+def attach_events_main(argv: list[str]) -> int:
+    """``evla-record attach-events``: exit 0 done, 2 bad arguments or datasets."""
+    args = _attach_parser().parse_args(argv)
+    from evla_sim.data.attach_events import attach_events
+    from evla_sim.data.integrity import DatasetError
+
+    try:
+        n = attach_events(Path(args.dataset), [Path(s) for s in args.source])
+    except DatasetError as err:
+        print(f"evla-record attach-events: error: {err}", file=sys.stderr)
+        return 2
+    print(f"attached the raw events and evla-sim metadata of {n} episodes to {args.dataset}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports MuJoCo
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["export-aedat4"]:
         return export_aedat4_main(argv[1:])
+    if argv[:1] == ["attach-events"]:
+        return attach_events_main(argv[1:])
     args = _parser().parse_args(argv)
     if args.real:
         return _record_real(args)

@@ -7,7 +7,8 @@ episode's reset; p int8 +1/-1), sorted by time. Frame ``i`` of the episode store
 ``observation.events_index = [start, stop)``: the events of the control step that ended at that
 frame. ``.npy`` keeps them exact and lets a loader memory-map one episode and slice it.
 
-LeRobot's own dataset edit and merge tools do not know about these files.
+LeRobot's own dataset edit and merge tools do not know about these files;
+:mod:`evla_sim.data.attach_events` (``evla-record attach-events``) re-attaches them.
 """
 
 from __future__ import annotations

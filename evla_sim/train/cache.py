@@ -52,6 +52,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from evla_sim.data.attach_events import edited_dataset_hint
 from evla_sim.data.event_files import EventStore
 from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, IMAGE_KEY, STATE_KEY
 from evla_sim.data.integrity import DatasetError, dataset_problems
@@ -107,6 +108,7 @@ def read_recording(root: Path) -> dict:
     if not meta.is_file() or not (root / "meta" / "info.json").is_file():
         raise DatasetError(
             f"{str(root)!r} holds no evla-record dataset (no meta/info.json or {meta.relative_to(root)})"
+            + edited_dataset_hint(root)
         )
     info = json.loads((root / "meta" / "info.json").read_text())
     missing = [k for k in (IMAGE_KEY, EVENTS_INDEX_KEY, STATE_KEY, ACTION_KEY) if k not in info.get("features", {})]

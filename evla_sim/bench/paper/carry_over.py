@@ -41,7 +41,6 @@ def carry_over(old_results: Path, new_results: Path, policies: list[str]) -> int
     if not policies or not Path(old_results).is_file():
         return 0
     keep = set(policies)
-    Path(new_results).parent.mkdir(parents=True, exist_ok=True)
     target = ResultsFile(new_results)
     kept = 0
     for record in ResultsFile(old_results).load().values():
