@@ -234,7 +234,7 @@ class Pipeline(StudyState):
         """``benchmarks/results/paper_comparison.md`` and ``.json`` from the results there,
         after writing the report of each unfinished sweep's episodes so far (its results.json
         then says ``"partial": true``, and the comparison marks the table partial)."""
-        from evla_sim.bench.paper import paper_comparison
+        from evla_sim.bench.paper import paper_comparison, significance
         from evla_sim.bench.sweeps.run_sweep import report_so_far
 
         written = []
@@ -243,7 +243,8 @@ class Pipeline(StudyState):
             if self.evaluation_status(plan) == "partial" and (folder / "results.jsonl").is_file():
                 report_so_far(self.preset(plan), list(plan.policies), folder, **sweep_arguments(plan))
                 written.append(folder / "results.json")
-        return written + paper_comparison.write(self.layout.root / "benchmarks" / "results")
+        results = self.layout.root / "benchmarks" / "results"
+        return written + paper_comparison.write(results) + significance.write(results)
 
     def run(self, stages=STAGES, only: list[str] | None = None, jobs: int = 2, workers: int | None = None) -> None:
         """The ``stages`` in order; ``only`` restricts each stage to the named datasets,

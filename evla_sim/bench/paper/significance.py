@@ -1,0 +1,134 @@
+"""The paper's key comparisons, tested on matched episodes rather than read off the tables.
+
+For each evaluation in :data:`COMPARISONS` and each lux level, two policies are compared on the
+episodes both ran (the same task, condition, event-frame variant, fixed configuration and seed):
+the mean difference of their partial credit in points (0-100 per episode; a failed episode
+scores 0), its 95 % percentile-bootstrap interval, and the two-sided p of the exact sign-flip
+test of that difference (:func:`~evla_sim.bench.sweeps.stats.sign_flip_test`: exact up to 16
+non-zero differences, else 20,000 Monte-Carlo sign patterns). Successes of each are given too.
+Written by the pipeline's ``tables`` stage as ``benchmarks/results/significance.md`` and ``.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from evla_sim.bench.sweeps.stats import bootstrap_mean_interval, sign_flip_test
+from evla_sim.records import write_atomic
+
+COMPARISONS: dict[str, tuple[tuple[str, str], ...]] = {
+    "lowlight": (("adapter", "image_only"), ("overlay", "image_only"), ("adapter", "overlay")),
+    "ood": (
+        ("adapter_200lux", "image_only_200lux"),
+        ("overlay_200lux", "image_only_200lux"),
+        ("adapter_200lux", "overlay_200lux"),
+    ),
+}
+"""Per evaluation: the (policy, baseline) pairs the paper's claims rest on (Tab. 1: the
+mix policies; Tab. 2: those trained at 200 lux only)."""
+
+ALPHA = 0.05
+
+
+def _episode_key(job: dict) -> tuple:
+    return job["task"], job["condition"]["label"], job["variant"]["label"], job.get("config"), job["seed"]
+
+
+def _scores(results: dict, policy: str) -> dict[tuple, tuple[float, float, bool]]:
+    """{episode key: (lux, partial credit 0-1, success)} of one policy's episodes."""
+    out = {}
+    for record in results["records"]:
+        job = record["job"]
+        if job["policy"] != policy:
+            continue
+        ok = record["status"] == "ok"
+        out[_episode_key(job)] = (
+            float(job["condition"]["lux"]),
+            float(record["score"]) if ok else 0.0,
+            ok and bool(record.get("is_success")),
+        )
+    return out
+
+
+def paired_comparison(results: dict, policy: str, baseline: str) -> list[dict]:
+    """One row per lux level (brightest first) of ``policy`` against ``baseline`` on their
+    matched episodes of one sweep's results.json; empty when either has no episodes."""
+    mine, theirs = _scores(results, policy), _scores(results, baseline)
+    by_lux: dict[float, list[tuple]] = {}
+    for key in sorted(set(mine) & set(theirs), key=str):
+        by_lux.setdefault(mine[key][0], []).append((mine[key], theirs[key]))
+    rows = []
+    for lux in sorted(by_lux, reverse=True):
+        pairs = by_lux[lux]
+        diffs = np.array([100.0 * (a[1] - b[1]) for a, b in pairs])
+        lo, hi = bootstrap_mean_interval(diffs)
+        p, how = sign_flip_test(diffs / 100.0)
+        rows.append(
+            {
+                "policy": policy,
+                "baseline": baseline,
+                "lux": lux,
+                "n": len(pairs),
+                "successes": sum(a[2] for a, _ in pairs),
+                "baseline_successes": sum(b[2] for _, b in pairs),
+                "difference_points": float(diffs.mean()),
+                "ci95_points": [lo, hi],
+                "p": p,
+                "test": how,
+            }
+        )
+    return rows
+
+
+def compare(results_dir: Path) -> dict[str, list[dict]]:
+    """Every comparison of :data:`COMPARISONS` whose evaluation has a results.json under
+    ``results_dir``."""
+    out = {}
+    for name, pairs in COMPARISONS.items():
+        path = Path(results_dir) / name / "results.json"
+        if path.is_file():
+            results = json.loads(path.read_text())
+            out[name] = [row for a, b in pairs for row in paired_comparison(results, a, b)]
+    return out
+
+
+def to_markdown(comparison: dict[str, list[dict]]) -> str:
+    lines = [
+        "# The key comparisons, tested on matched episodes",
+        "",
+        "Partial credit difference in points (policy minus baseline, mean over the episodes both ran),",
+        "its 95 % bootstrap interval, and the exact sign-flip test's two-sided p;",
+        f"**bold**: p < {ALPHA}. Successes as policy / baseline of n.",
+        "",
+    ]
+    for name, rows in comparison.items():
+        lines += [
+            f"## {name}",
+            "",
+            "| policy | baseline | lux | successes (of n) | difference (points) | 95 % interval | p |",
+        ]
+        lines.append("|---|---|---|---|---|---|---|")
+        for r in rows:
+            p = f"{r['p']:.3g}" if r["p"] >= ALPHA else f"**{r['p']:.3g}**"
+            lines.append(
+                f"| `{r['policy']}` | `{r['baseline']}` | {r['lux']:g} | {r['successes']} / "
+                f"{r['baseline_successes']} (of {r['n']}) | {r['difference_points']:+.1f} | "
+                f"{r['ci95_points'][0]:+.1f} .. {r['ci95_points'][1]:+.1f} | {p} |"
+            )
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write(results_dir: Path) -> list[Path]:
+    """Write ``significance.md`` and ``.json`` into ``results_dir`` (none when no compared
+    evaluation has results)."""
+    comparison = compare(results_dir)
+    if not comparison:
+        return []
+    md, js = Path(results_dir) / "significance.md", Path(results_dir) / "significance.json"
+    write_atomic(md, to_markdown(comparison).encode())
+    write_atomic(js, (json.dumps(comparison, indent=1) + "\n").encode())
+    return [md, js]

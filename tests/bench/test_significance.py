@@ -1,0 +1,35 @@
+"""The paired comparisons of the paper's claims: matched episodes only, failed episodes as 0,
+the exact sign-flip p, one row per lux level."""
+
+import pytest
+
+from evla_sim.bench.paper.significance import paired_comparison, to_markdown
+
+
+def record(policy, lux, config, score, status="ok", seed=0):
+    job = {"task": "EVLA/PickPlace-v0", "condition": {"label": f"{lux:g} lux", "lux": float(lux)},
+           "variant": {"label": "", "event_frame": {}}, "policy": policy, "config": config, "seed": seed}  # fmt: skip
+    out = {"job": job, "status": status}
+    if status == "ok":
+        out.update(score=score, is_success=score == 1.0)
+    return out
+
+
+def test_a_policy_that_wins_every_matched_episode_is_significant():
+    records = [record("adapter", 20, c, 1.0) for c in range(10)] + [record("image_only", 20, c, 0.0) for c in range(10)]
+    records.append(record("adapter", 20, 99, 0.0))  # no partner: not compared
+    (row,) = paired_comparison({"records": records}, "adapter", "image_only")
+    assert row["n"] == 10 and row["successes"] == 10 and row["baseline_successes"] == 0
+    assert row["difference_points"] == 100.0 and row["ci95_points"] == [100.0, 100.0]
+    assert row["p"] == pytest.approx(2 / 2**10) and row["test"] == "exact"
+    assert "**0.00195**" in to_markdown({"lowlight": [row]})
+
+
+def test_failed_episodes_score_zero_and_equal_policies_give_p_one():
+    records = [record("a", 75, 0, 0.5), record("b", 75, 0, 0.0, status="failed")]
+    records += [record("a", 20, c, 0.5) for c in range(3)] + [record("b", 20, c, 0.5) for c in range(3)]
+    rows = paired_comparison({"records": records}, "a", "b")
+    assert [r["lux"] for r in rows] == [75.0, 20.0]  # brightest first
+    assert rows[0]["difference_points"] == 50.0
+    assert rows[1]["difference_points"] == 0.0 and rows[1]["p"] == 1.0
+    assert paired_comparison({"records": records}, "a", "nobody") == []
