@@ -17,8 +17,6 @@ the value (also when a checkpoint's ``config.json`` is loaded).
 
 from __future__ import annotations
 
-import itertools
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,27 +37,16 @@ from evla_sim.features import (  # noqa: F401  (re-exported for the family's mod
     OVERLAY_KEY,
     STATE_KEY,
 )
-from evla_sim.policies.inputs import ACTION_DIM, FUSIONS, STATE_DIM, image_keys_for
-
-PATCH_EMBEDS = ("conv_stem", "linear")
-POOLINGS = ("flatten", "mean", "spatial_softmax")
-ENCODERS = ("vit", "cnn")
-ENHANCEMENTS = (None, "gamma", "clahe", "retinex")
-TRAIN_STAGES = ("joint", "events")
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def evenly_spaced_depths(depth: int, count: int) -> list[int]:
-    """``count`` fusion depths (1-based block indices) spread evenly over ``depth`` blocks, the
-    last one at the top: depth 6, count 3 -> [2, 4, 6] (the paper's 3/6/9/12 of SigLIP's 12)."""
-    return [round(depth * (k + 1) / count) for k in range(count)]
+from evla_sim.policies.evla import config_checks as checks
+from evla_sim.policies.evla.config_checks import (  # noqa: F401  (the choices, re-exported)
+    ENCODERS,
+    ENHANCEMENTS,
+    PATCH_EMBEDS,
+    POOLINGS,
+    TRAIN_STAGES,
+    evenly_spaced_depths,
+)
+from evla_sim.policies.inputs import ACTION_DIM, STATE_DIM, image_keys_for
 
 
 @PreTrainedConfig.register_subclass("evla")
@@ -215,189 +202,12 @@ class EvlaConfig(PreTrainedConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        self._check_ints()
-        self._check_fusion()
-        self._check_images()
+        checks.check_ints(self)
+        checks.check_fusion(self)
+        checks.check_images(self)
         self._fill_features()
 
-    # --- validation ----------------------------------------------------------------------------
-    def _check_ints(self) -> None:
-        positive = (
-            "chunk_size", "n_action_steps", "image_height", "image_width", "vit_dim", "vit_depth",
-            "vit_heads", "patch_size", "head_hidden_dim", "clahe_tile", "token_dim",
-        )  # fmt: skip
-        for name in positive:
-            value = getattr(self, name)
-            if not _is_int(value) or value <= 0:
-                raise ValueError(f"EvlaConfig.{name} must be a positive integer; got {value!r}")
-        if not _is_int(self.seed):
-            raise ValueError(f"EvlaConfig.seed must be an integer; got {self.seed!r}")
-        if self.n_obs_steps != 1:
-            raise ValueError(f"EvlaConfig.n_obs_steps must be 1 (one observation per chunk); got {self.n_obs_steps!r}")
-        if self.n_action_steps > self.chunk_size:
-            raise ValueError(
-                f"EvlaConfig.n_action_steps ({self.n_action_steps}) must be <= chunk_size ({self.chunk_size})"
-            )
-        coeff = self.temporal_ensemble_coeff
-        if coeff is not None:
-            if not _is_number(coeff):
-                raise ValueError(f"EvlaConfig.temporal_ensemble_coeff must be None or a finite number; got {coeff!r}")
-            if self.n_action_steps != 1:
-                raise ValueError(
-                    f"EvlaConfig.temporal_ensemble_coeff={coeff!r} needs n_action_steps=1 (a chunk every step); "
-                    f"got n_action_steps={self.n_action_steps!r}"
-                )
-        if self.patch_embed not in PATCH_EMBEDS:
-            raise ValueError(f"EvlaConfig.patch_embed must be one of {PATCH_EMBEDS}; got {self.patch_embed!r}")
-        if self.patch_embed == "conv_stem" and self.patch_size & (self.patch_size - 1):
-            raise ValueError(
-                f"EvlaConfig.patch_size must be a power of two for patch_embed='conv_stem'; got {self.patch_size!r}"
-            )
-        if self.pooling not in POOLINGS:
-            raise ValueError(f"EvlaConfig.pooling must be one of {POOLINGS}; got {self.pooling!r}")
-        if self.vit_dim % self.vit_heads:
-            raise ValueError(f"EvlaConfig.vit_dim ({self.vit_dim}) must be divisible by vit_heads ({self.vit_heads})")
-        self._check_encoder()
-        for name in ("mlp_ratio", "adapter_mlp_ratio", "optimizer_lr", "clahe_clip_limit", "enhance_gamma"):
-            value = getattr(self, name)
-            if not _is_number(value) or value <= 0:
-                raise ValueError(f"EvlaConfig.{name} must be a positive number; got {value!r}")
-        if not _is_number(self.optimizer_weight_decay) or self.optimizer_weight_decay < 0:
-            raise ValueError(f"EvlaConfig.optimizer_weight_decay must be >= 0; got {self.optimizer_weight_decay!r}")
-        if self.fusion_hidden_dim is not None and (not _is_int(self.fusion_hidden_dim) or self.fusion_hidden_dim <= 0):
-            raise ValueError(
-                f"EvlaConfig.fusion_hidden_dim must be None or a positive integer; got {self.fusion_hidden_dim!r}"
-            )
-        if self.pretrained_vision_weights is not None and (
-            not isinstance(self.pretrained_vision_weights, str) or "://" in self.pretrained_vision_weights
-        ):
-            raise ValueError(
-                f"EvlaConfig.pretrained_vision_weights must be None or a local file path; got "
-                f"{self.pretrained_vision_weights!r}"
-            )
-
-    def _check_encoder(self) -> None:
-        if self.encoder not in ENCODERS:
-            raise ValueError(f"EvlaConfig.encoder must be one of {ENCODERS}; got {self.encoder!r}")
-        if self.encoder == "vit":
-            if self.pooling == "spatial_softmax":
-                raise ValueError("EvlaConfig.pooling='spatial_softmax' needs encoder='cnn'; encoder is 'vit'")
-            for name in ("image_height", "image_width"):
-                if getattr(self, name) % self.patch_size:
-                    raise ValueError(
-                        f"EvlaConfig.{name} ({getattr(self, name)}) must be a multiple of patch_size ({self.patch_size})"
-                    )
-            return
-        c = self.cnn_channels
-        if not isinstance(c, (list, tuple)) or not c or not all(_is_int(v) and v > 0 and v % 8 == 0 for v in c):
-            raise ValueError(f"EvlaConfig.cnn_channels must be a non-empty list of positive multiples of 8; got {c!r}")
-        self.cnn_channels = [int(v) for v in c]
-        if not _is_int(self.cnn_blocks) or self.cnn_blocks <= 0:
-            raise ValueError(f"EvlaConfig.cnn_blocks must be a positive integer; got {self.cnn_blocks!r}")
-        stride = 2 ** len(self.cnn_channels)
-        for name in ("image_height", "image_width"):
-            if getattr(self, name) % stride:
-                raise ValueError(
-                    f"EvlaConfig.{name} ({getattr(self, name)}) must be a multiple of 2 ** len(cnn_channels) ({stride})"
-                )
-        if self.pretrained_vision_weights is not None:
-            raise ValueError(
-                f"EvlaConfig.pretrained_vision_weights loads a timm ViT state dict; it needs encoder='vit', "
-                f"got encoder='cnn' with {self.pretrained_vision_weights!r}"
-            )
-
-    def _check_fusion(self) -> None:
-        if self.fusion not in FUSIONS:
-            raise ValueError(f"EvlaConfig.fusion must be one of {FUSIONS}; got {self.fusion!r}")
-        if self.fusion == "image":
-            if self.event_frame is not None:
-                raise ValueError(f"EvlaConfig.event_frame must be None for fusion='image'; got {self.event_frame!r}")
-        else:
-            raw = EventFrameSpec().to_dict() if self.event_frame is None else self.event_frame
-            try:
-                self.event_frame = EventFrameSpec.from_dict(raw).to_dict()
-            except (ValueError, TypeError) as err:
-                raise ValueError(f"EvlaConfig.event_frame {raw!r}: {err}") from None
-        if not _is_number(self.image_dropout) or not 0.0 <= self.image_dropout <= 1.0:
-            raise ValueError(f"EvlaConfig.image_dropout must be in [0, 1]; got {self.image_dropout!r}")
-        lux = self.dark_dropout_lux
-        if (
-            not isinstance(lux, (list, tuple))
-            or len(lux) != 2
-            or not all(_is_number(v) and v > 0 for v in lux)
-            or lux[0] > lux[1]
-        ):
-            raise ValueError(f"EvlaConfig.dark_dropout_lux must be [low, high] lux with 0 < low <= high; got {lux!r}")
-        self.dark_dropout_lux = [float(v) for v in lux]
-        if self.train_stage not in TRAIN_STAGES:
-            raise ValueError(f"EvlaConfig.train_stage must be one of {TRAIN_STAGES}; got {self.train_stage!r}")
-        if self.train_stage != "joint" and self.fusion != "adapter":
-            raise ValueError(
-                f"EvlaConfig.train_stage={self.train_stage!r} applies to fusion='adapter' only; fusion is {self.fusion!r}"
-            )
-        if self.fusion_depths is None:
-            self.fusion_depths = evenly_spaced_depths(self.vit_depth, min(3, self.vit_depth))
-        depths = self.fusion_depths
-        if (
-            not isinstance(depths, (list, tuple))
-            or not depths
-            or not all(_is_int(d) and 1 <= d <= self.vit_depth for d in depths)
-            or any(a >= b for a, b in itertools.pairwise(depths))
-        ):
-            raise ValueError(
-                f"EvlaConfig.fusion_depths must be strictly increasing block indices in 1..{self.vit_depth}; got {depths!r}"
-            )
-        self.fusion_depths = [int(d) for d in depths]
-
-    def _check_images(self) -> None:
-        if (
-            not _is_int(self.random_shift_px)
-            or not 0 <= self.random_shift_px <= min(self.image_height, self.image_width) // 4
-        ):
-            raise ValueError(
-                f"EvlaConfig.random_shift_px must be an integer in 0 ... {min(self.image_height, self.image_width) // 4} "
-                f"(a quarter of the smaller image side); got {self.random_shift_px!r}"
-            )
-        if not isinstance(self.augment, bool):
-            raise ValueError(f"EvlaConfig.augment must be True or False; got {self.augment!r}")
-        if self.augment and self.fusion == "overlay":
-            raise ValueError(
-                "EvlaConfig.augment=True does not apply to fusion='overlay': the overlay image already carries the "
-                "event colours, and darkening or blurring them is not the paper's image augmentation"
-            )
-        if not _is_number(self.augment_prob) or not 0.0 <= self.augment_prob <= 1.0:
-            raise ValueError(f"EvlaConfig.augment_prob must be in [0, 1]; got {self.augment_prob!r}")
-        g = self.augment_gamma
-        if (
-            not isinstance(g, (list, tuple))
-            or len(g) != 2
-            or not all(_is_number(v) and v > 0 for v in g)
-            or g[0] > g[1]
-        ):
-            raise ValueError(f"EvlaConfig.augment_gamma must be [low, high] with 0 < low <= high; got {g!r}")
-        b = self.augment_blur_px
-        if (
-            not isinstance(b, (list, tuple))
-            or len(b) != 2
-            or not all(_is_int(v) and v >= 3 and v % 2 for v in b)
-            or b[0] > b[1]
-        ):
-            raise ValueError(
-                f"EvlaConfig.augment_blur_px must be [low, high], odd integers >= 3, low <= high; got {b!r}"
-            )
-        self.augment_gamma, self.augment_blur_px = [float(v) for v in g], [int(v) for v in b]
-        if self.enhance not in ENHANCEMENTS:
-            raise ValueError(f"EvlaConfig.enhance must be one of {ENHANCEMENTS}; got {self.enhance!r}")
-        if self.enhance is not None and self.fusion in ("events", "overlay"):
-            raise ValueError(
-                f"EvlaConfig.enhance={self.enhance!r} applies to the APS frame input (fusion 'image' or 'adapter'); "
-                f"fusion={self.fusion!r} reads none"
-            )
-        s = self.retinex_sigmas
-        if not isinstance(s, (list, tuple)) or not s or not all(_is_number(v) and v > 0 for v in s):
-            raise ValueError(f"EvlaConfig.retinex_sigmas must be a non-empty list of positive numbers; got {s!r}")
-        self.retinex_sigmas = [float(v) for v in s]
-
+    # --- features ----------------------------------------------------------------------------
     def _fill_features(self) -> None:
         """The input and output features follow from the fusion mode and the image size; a loaded
         config's features must agree with them."""
