@@ -12,66 +12,23 @@ import itertools
 import json
 from pathlib import Path
 
+from evla_sim.bench.paper.evaluations import EVALUATIONS
 from evla_sim.bench.sweeps.stats import wilson_interval
 from evla_sim.records import write_atomic
 
 PAPER: dict[str, dict] = {
-    "lowlight": {
-        "title": "Tab. 1: low light (trained on 200/100/75/40 lux)",
-        "lux": (75, 40, 35, 30, 25, 20),
-        "rows": {
-            "image_only": ("Image only", (100, 80, 70, 35, 0, 0)),
-            "image_augment": ("Image augmentation (appendix)", (100, 82.5, 75, 40, 12.5, 0)),
-            "image_enhance": ("Image + RetinexNet", (100, 100, 85, 80, 25, 10)),
-            "overlay": ("Overlay", (100, 100, 85, 75, 65, 60)),
-            "adapter": ("Event adapter", (100, 100, 95, 90, 90, 90)),
-            "scripted_expert": ("(scripted expert: no paper row)", None),
-        },
-    },
-    "ood": {
-        "title": "Tab. 2: out of distribution (trained on 200 lux only)",
-        "lux": (200, 100, 75, 40, 30, 20),
-        "rows": {
-            "image_only_200lux": ("Image only", (None, 100, 65, 30, 0, 0)),
-            "overlay_200lux": ("Overlay", (None, 100, 95, 55, 10, 10)),
-            "adapter_200lux": ("Event adapter", (None, 100, 85, 75, 70, 45)),
-            "scripted_expert": ("(scripted expert: no paper row)", None),
-        },
-    },
-    "extreme": {
-        "title": "Tab. S1: below 20 lux",
-        "lux": (15, 10, 8, 6, 4, 2),
-        "rows": {
-            "overlay": ("Overlay (not in the paper's table)", None),
-            "adapter": ("Event adapter", (95, 85, 90, 85, 80, 35)),
-            "scripted_expert": ("(scripted expert: no paper row)", None),
-        },
-    },
-    "windows": {
-        "title": "Tab. 4: event windows (the paper retrained one adapter per window; the sim scores the "
-        "2000-event adapter under each)",
-        "lux": (75, 40, 35, 30, 25, 20),
-        "rows": {
-            "adapter / 2000 events": ("2000 events", (100, 100, 95, 90, 90, 90)),
-            "adapter / 500 events": ("500 events", (100, 100, 60, 50, 50, 45)),
-            "adapter / 4000 events": ("4000 events", (100, 100, 85, 85, 75, 70)),
-            "adapter / 20 ms window": ("20 ms", (100, 85, 85, 80, 75, 70)),
-        },
-    },
-    "representations": {
-        "title": "Tab. S4: event representations (one adapter trained per representation)",
-        "lux": (75, 40, 35, 30, 25, 20),
-        "rows": {
-            "adapter_voxel_grid": ("Voxel grid", (90, 80, 85, 80, 60, 35)),
-            "adapter_time_surface": ("Time surface", (95, 85, 80, 80, 75, 80)),
-            "adapter_polarity_sum": ("Accu. Sum", (90, 85, 80, 80, 75, 65)),
-            "adapter": ("Accu. Count", (100, 100, 95, 90, 90, 90)),
-        },
-        "rows_from": {"adapter": "lowlight"},
-    },
+    plan.name: {
+        "title": plan.paper.title,
+        "lux": plan.paper.lux,
+        "rows": plan.paper.rows,
+        "rows_from": plan.paper.rows_from,
+    }
+    for plan in EVALUATIONS
+    if plan.paper is not None
 }
 """Per evaluation: its title, lux levels and rows ``{sim row: (paper label, paper success % per
-level or None)}``; ``rows_from`` names rows scored by another evaluation's sweep."""
+level or None)}``; ``rows_from`` names rows scored by another evaluation's sweep (each from its
+:class:`~evla_sim.bench.paper.evaluations.PaperTable`)."""
 
 
 def measured_cells(results: dict) -> dict[str, dict[float, dict]]:

@@ -16,19 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
+from evla_sim.bench.paper.evaluations import EVALUATIONS
 from evla_sim.bench.sweeps.stats import bootstrap_mean_interval, sign_flip_test
 from evla_sim.records import write_atomic
 
 COMPARISONS: dict[str, tuple[tuple[str, str], ...]] = {
-    "lowlight": (("adapter", "image_only"), ("overlay", "image_only"), ("adapter", "overlay")),
-    "ood": (
-        ("adapter_200lux", "image_only_200lux"),
-        ("overlay_200lux", "image_only_200lux"),
-        ("adapter_200lux", "overlay_200lux"),
-    ),
+    plan.name: plan.paper.comparisons for plan in EVALUATIONS if plan.paper is not None and plan.paper.comparisons
 }
-"""Per evaluation: the (policy, baseline) pairs the paper's claims rest on (Tab. 1: the
-mix policies; Tab. 2: those trained at 200 lux only)."""
+"""Per evaluation: the (policy, baseline) pairs the paper's claims rest on (Tab. 1: the mix
+policies; Tab. 2: those trained at 200 lux only), from its
+:class:`~evla_sim.bench.paper.evaluations.PaperTable`."""
 
 ALPHA = 0.05
 

@@ -2,7 +2,8 @@
 sweeps that score them (the sim's versions of Tab. 1, Tab. 2, Tab. 4, Tab. S1 and Tab. S4 of "E-VLA:
 Event-Augmented Vision-Language-Action Model for Dark and Blurred Scenes").
 
-:mod:`evla_sim.bench.paper.pipeline` runs it (``evla-bench pipeline``). Every stage's output is keyed
+The sweeps and the paper's numbers they are compared with are defined together in
+:mod:`evla_sim.bench.paper.evaluations` (re-exported here). :mod:`evla_sim.bench.paper.pipeline` runs it (``evla-bench pipeline``). Every stage's output is keyed
 by a hash of the fields below, so a changed field reruns that stage and the stages after it.
 
 Units: illuminance in lux, times in control steps (30 Hz) unless a name says otherwise.
@@ -12,9 +13,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from evla_sim.envs import STUDY_EPISODE_STEPS
-
-PICK_PLACE = "EVLA/PickPlace-v0"
+from evla_sim.bench.paper.evaluations import EVALUATIONS, PICK_PLACE, EvaluationPlan
 
 
 @dataclass(frozen=True)
@@ -81,27 +80,6 @@ class PolicyPlan:
         if out["init_from"] is None:
             del out["init_from"]
         return out
-
-
-@dataclass(frozen=True)
-class EvaluationPlan:
-    """An ``evla-bench run`` of ``preset`` for ``policies`` (recipe names) into
-    ``benchmarks/results/<name>``: the fixed configurations ``configs`` (None: all 10) x
-    ``seeds``, each episode cut at ``max_episode_steps`` (the study's cut,
-    :data:`evla_sim.envs.STUDY_EPISODE_STEPS`); ``variants`` keeps only the preset's rows of those labels and ``lux`` its
-    columns at those levels (all if empty)."""
-
-    name: str
-    preset: str
-    policies: tuple[str, ...]
-    seeds: tuple[int, ...] = (0, 1)
-    variants: tuple[str, ...] = ()
-    max_episode_steps: int = STUDY_EPISODE_STEPS[PICK_PLACE]
-    lux: tuple[float, ...] = ()
-    configs: tuple[int, ...] | None = None
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 MIX, BRIGHT = "pickplace-100-40lux", "pickplace-200lux"
@@ -205,26 +183,6 @@ POLICIES: tuple[PolicyPlan, ...] = (
         ("time_surface", "time-surface"),
         ("voxel_grid", "3-bin voxel-grid"),
     )
-)
-
-EVALUATIONS: tuple[EvaluationPlan, ...] = (
-    EvaluationPlan(
-        "lowlight",
-        "lowlight",
-        ("image_only", "image_augment", "image_enhance", "overlay", "adapter", "scripted_expert"),
-    ),
-    EvaluationPlan("ood", "ood", ("image_only_200lux", "overlay_200lux", "adapter_200lux", "scripted_expert")),
-    EvaluationPlan("extreme", "extreme", ("overlay", "adapter", "scripted_expert")),
-    # Tab. 4 retrained one adapter per window; here the 2000-event adapter reads each window.
-    EvaluationPlan(
-        "windows", "windows", ("adapter",), variants=("2000 events", "500 events", "4000 events", "20 ms window")
-    ),
-    # Tab. S4 as the paper ran it: one adapter trained per representation, each reading its own
-    # (the ``representations`` preset instead changes the frame a single policy reads). The count
-    # row is ``adapter``, already scored at these levels by ``lowlight``.
-    EvaluationPlan(
-        "representations", "lowlight", ("adapter_polarity_sum", "adapter_time_surface", "adapter_voxel_grid")
-    ),
 )
 
 

@@ -1,0 +1,153 @@
+"""The paper's tables as the study's evaluations, each defined once: the sweep that scores it
+(preset, policies, configurations, seeds, episode cut) and the paper's numbers it is compared
+with (title, lux levels, success % per method, and the pairs of methods its claims rest on).
+
+:mod:`evla_sim.bench.paper.paper_comparison` puts the sim's results beside the paper's,
+:mod:`evla_sim.bench.paper.significance` tests the pairs, and
+:mod:`evla_sim.bench.paper.pipeline` runs the sweeps. Paper: "E-VLA: Event-Augmented
+Vision-Language-Action Model for Dark and Blurred Scenes", Pick-Place, 20 real trials per cell.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from evla_sim.envs import STUDY_EPISODE_STEPS
+
+PICK_PLACE = "EVLA/PickPlace-v0"
+
+
+@dataclass(frozen=True)
+class PaperTable:
+    """One of the paper's tables: ``title``, its ``lux`` levels and ``rows`` {sim row (a policy,
+    or ``"policy / variant"``): (the paper's label, its success % per level, or None: no paper
+    row)}; ``rows_from`` {row: evaluation} names rows another evaluation's sweep scored;
+    ``comparisons`` the (policy, baseline) pairs the paper's claims rest on."""
+
+    title: str
+    lux: tuple[float, ...]
+    rows: dict[str, tuple[str, tuple[float | None, ...] | None]]
+    rows_from: dict[str, str] = field(default_factory=dict)
+    comparisons: tuple[tuple[str, str], ...] = ()
+
+
+@dataclass(frozen=True)
+class EvaluationPlan:
+    """An ``evla-bench run`` of ``preset`` for ``policies`` (recipe names) into
+    ``benchmarks/results/<name>``: the fixed configurations ``configs`` (None: all 10) x
+    ``seeds``, each episode cut at ``max_episode_steps`` (the study's cut,
+    :data:`evla_sim.envs.STUDY_EPISODE_STEPS`); ``variants`` keeps only the preset's rows of
+    those labels and ``lux`` its columns at those levels (all if empty). ``paper``: the paper's
+    table it reproduces (not part of what the sweep runs, so not of its inputs' hash)."""
+
+    name: str
+    preset: str
+    policies: tuple[str, ...]
+    seeds: tuple[int, ...] = (0, 1)
+    variants: tuple[str, ...] = ()
+    max_episode_steps: int = STUDY_EPISODE_STEPS[PICK_PLACE]
+    lux: tuple[float, ...] = ()
+    configs: tuple[int, ...] | None = None
+    paper: PaperTable | None = None
+
+    def to_dict(self) -> dict:
+        """What the sweep runs (all fields but ``paper``)."""
+        out = asdict(self)
+        del out["paper"]
+        return out
+
+
+_TAB1_LUX = (75, 40, 35, 30, 25, 20)
+_ADAPTER_TAB1 = (100, 100, 95, 90, 90, 90)
+
+EVALUATIONS: tuple[EvaluationPlan, ...] = (
+    EvaluationPlan(
+        "lowlight",
+        "lowlight",
+        ("image_only", "image_augment", "image_enhance", "overlay", "adapter", "scripted_expert"),
+        paper=PaperTable(
+            "Tab. 1: low light (trained on 200/100/75/40 lux)",
+            _TAB1_LUX,
+            {
+                "image_only": ("Image only", (100, 80, 70, 35, 0, 0)),
+                "image_augment": ("Image augmentation (appendix)", (100, 82.5, 75, 40, 12.5, 0)),
+                "image_enhance": ("Image + RetinexNet", (100, 100, 85, 80, 25, 10)),
+                "overlay": ("Overlay", (100, 100, 85, 75, 65, 60)),
+                "adapter": ("Event adapter", _ADAPTER_TAB1),
+                "scripted_expert": ("(scripted expert: no paper row)", None),
+            },
+            comparisons=(("adapter", "image_only"), ("overlay", "image_only"), ("adapter", "overlay")),
+        ),
+    ),
+    EvaluationPlan(
+        "ood",
+        "ood",
+        ("image_only_200lux", "overlay_200lux", "adapter_200lux", "scripted_expert"),
+        paper=PaperTable(
+            "Tab. 2: out of distribution (trained on 200 lux only)",
+            (200, 100, 75, 40, 30, 20),
+            {
+                "image_only_200lux": ("Image only", (None, 100, 65, 30, 0, 0)),
+                "overlay_200lux": ("Overlay", (None, 100, 95, 55, 10, 10)),
+                "adapter_200lux": ("Event adapter", (None, 100, 85, 75, 70, 45)),
+                "scripted_expert": ("(scripted expert: no paper row)", None),
+            },
+            comparisons=(
+                ("adapter_200lux", "image_only_200lux"),
+                ("overlay_200lux", "image_only_200lux"),
+                ("adapter_200lux", "overlay_200lux"),
+            ),
+        ),
+    ),
+    EvaluationPlan(
+        "extreme",
+        "extreme",
+        ("overlay", "adapter", "scripted_expert"),
+        paper=PaperTable(
+            "Tab. S1: below 20 lux",
+            (15, 10, 8, 6, 4, 2),
+            {
+                "overlay": ("Overlay (not in the paper's table)", None),
+                "adapter": ("Event adapter", (95, 85, 90, 85, 80, 35)),
+                "scripted_expert": ("(scripted expert: no paper row)", None),
+            },
+        ),
+    ),
+    # Tab. 4 retrained one adapter per window; here the 2000-event adapter reads each window.
+    EvaluationPlan(
+        "windows",
+        "windows",
+        ("adapter",),
+        variants=("2000 events", "500 events", "4000 events", "20 ms window"),
+        paper=PaperTable(
+            "Tab. 4: event windows (the paper retrained one adapter per window; the sim scores the "
+            "2000-event adapter under each)",
+            _TAB1_LUX,
+            {
+                "adapter / 2000 events": ("2000 events", _ADAPTER_TAB1),
+                "adapter / 500 events": ("500 events", (100, 100, 60, 50, 50, 45)),
+                "adapter / 4000 events": ("4000 events", (100, 100, 85, 85, 75, 70)),
+                "adapter / 20 ms window": ("20 ms", (100, 85, 85, 80, 75, 70)),
+            },
+        ),
+    ),
+    # Tab. S4 as the paper ran it: one adapter trained per representation, each reading its own
+    # (the ``representations`` preset instead changes the frame a single policy reads). The count
+    # row is ``adapter``, already scored at these levels by ``lowlight``.
+    EvaluationPlan(
+        "representations",
+        "lowlight",
+        ("adapter_polarity_sum", "adapter_time_surface", "adapter_voxel_grid"),
+        paper=PaperTable(
+            "Tab. S4: event representations (one adapter trained per representation)",
+            _TAB1_LUX,
+            {
+                "adapter_voxel_grid": ("Voxel grid", (90, 80, 85, 80, 60, 35)),
+                "adapter_time_surface": ("Time surface", (95, 85, 80, 80, 75, 80)),
+                "adapter_polarity_sum": ("Accu. Sum", (90, 85, 80, 80, 75, 65)),
+                "adapter": ("Accu. Count", _ADAPTER_TAB1),
+            },
+            rows_from={"adapter": "lowlight"},
+        ),
+    ),
+)
