@@ -78,6 +78,14 @@ def _parser() -> argparse.ArgumentParser:
         help="DART noise injection: the env executes the expert's arm targets plus Gaussian noise of this "
         "standard deviation (degrees), the dataset stores the expert's own actions (default 0: none)",
     )
+    p.add_argument(
+        "--width",
+        type=int,
+        default=346,
+        help="frame width in pixels (default: the DAVIS346's 346; a policy trained by lerobot-train reads "
+        "the frames at the recorded size, e.g. 128 x 96 for --policy.type=evla)",
+    )
+    p.add_argument("--height", type=int, default=260, help="frame height in pixels (default: the DAVIS346's 260)")
     p.add_argument("--exposure-s", type=float, default=0.010, help="APS exposure (s)")
     p.add_argument("--no-bayer", action="store_true", help="monochrome sensor (default: RGGB colour, as in the paper)")
     p.add_argument("--device-seed", type=int, default=346, help="the simulated camera unit")
@@ -270,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"unknown task(s) {bad}; known: {', '.join(known)}")
         slots = paper_mix(tasks, tuple(args.lux), args.episodes_per_lux, args.recovery, args.recovery_lux)
         settings = RecordingSettings(
+            width=args.width,
+            height=args.height,
             exposure_s=args.exposure_s,
             bayer=not args.no_bayer,
             device_seed=args.device_seed,

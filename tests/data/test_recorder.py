@@ -200,6 +200,23 @@ def test_cli_errors_exit_2_with_a_message(recorded, capsys):
     assert "unknown task(s) ['EVLA/Nope-v0']" in capsys.readouterr().err
     assert main(["--out", str(root), "--episodes-per-lux", "-2"]) == 2
     assert "episodes_per_lux must be an integer >= 0; got -2" in capsys.readouterr().err
+    assert main(["--out", str(root), "--width", "0"]) == 2
+    assert "width must be an integer >= 1; got 0" in capsys.readouterr().err
+
+
+def test_the_cli_records_at_the_size_asked(tmp_path, capsys):
+    """``--width``/``--height``: the frames a stock LeRobot policy reads at their stored size."""
+    from evla_sim.data.cli import main
+
+    root = tmp_path / "small"
+    argv = ["--out", str(root), "--task", TASK, "--lux", "200", "--episodes-per-lux", "1", "--recovery", "0",
+            "--width", "128", "--height", "96", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    ds = _lerobot_dataset(root)
+    assert tuple(ds[0][IMAGE_KEY].shape) == (3, 96, 128)
+    settings = json.loads((root / "meta" / "evla_sim" / "recording.json").read_text())["settings"]
+    assert (settings["width"], settings["height"]) == (128, 96)
+    assert {(r["env_kwargs"]["width"], r["env_kwargs"]["height"]) for r in _journal(root)} == {(128, 96)}
 
 
 def test_resume_appends_new_slots_and_skips_done_ones(recorded, tmp_path):
