@@ -31,8 +31,8 @@ follower, the wrist DAVIS346 films) in exactly this dataset format; see
 ``meta/evla_sim/``) those files back; see :mod:`evla_sim.data.attach_events`.
 
 Read the dataset with LeRobot (``LeRobotDataset(repo_id, root=OUT)``) and the raw events with
-``evla_sim.data.EventStore(OUT)``. Exit status: 0 done, 2 bad arguments or output folder,
-130 interrupted.
+``evla_sim.data.EventStore(OUT)``. Exit status: 0 done, 1 some episode slots given up (every
+expert attempt failed), 2 bad arguments or output folder, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -277,6 +277,11 @@ def main(argv: list[str] | None = None) -> int:
         if bad:
             raise ValueError(f"unknown task(s) {bad}; known: {', '.join(known)}")
         slots = paper_mix(tasks, tuple(args.lux), args.episodes_per_lux, args.recovery, args.recovery_lux)
+        if not slots:
+            raise ValueError(
+                f"the plan has no episodes (--episodes-per-lux {args.episodes_per_lux}, --recovery {args.recovery}): "
+                "nothing to record"
+            )
         settings = RecordingSettings(
             width=args.width,
             height=args.height,
@@ -330,6 +335,14 @@ def main(argv: list[str] | None = None) -> int:
         path.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(path, (json.dumps(report.to_dict(), indent=2) + "\n").encode())
         print(f"wrote {args.json}")
+    given_up = sum(t.given_up_slots for t in report.tasks.values())
+    if given_up:
+        print(
+            f"evla-record: {given_up} episode slot(s) given up after --max-attempts {args.max_attempts} failed "
+            "expert attempts each (meta/evla_sim/episodes.jsonl says why); the dataset lacks them",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

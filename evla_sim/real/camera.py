@@ -217,20 +217,24 @@ def load_biases(path: str | Path) -> dict:
     for name, value in volt.items():
         if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 63:
             raise ValueError(f"bias file {path}: voltage[{name!r}] must be an integer 0-63; got {value!r}")
+    dv = import_dv()  # the names are dv-processing's: checked here, before any device opens
+    for key, enum in _bias_enums(dv):
+        known = sorted(n for n in dir(enum) if not n.startswith("_") and n not in ("name", "value"))
+        for name in raw.get(key, {}):
+            if name not in known:
+                raise ValueError(f"bias file {path}: unknown {key} bias {name!r}; known: {', '.join(known)}")
     return {"coarse_fine": dict(cf), "voltage": dict(volt)}
 
 
-def _apply_biases(dv, camera, biases: dict, path) -> None:
-    kinds = (
-        ("coarse_fine", dv.io.camera.DAVIS.Davis346BiasCF, camera.setDavis346BiasCoarseFine),
-        ("voltage", dv.io.camera.DAVIS.Davis346BiasVDAC, camera.setDavis346BiasVoltage),
-    )
-    for key, enum, setter in kinds:
-        known = sorted(n for n in dir(enum) if not n.startswith("_") and n not in ("name", "value"))
+def _bias_enums(dv) -> tuple:
+    return (("coarse_fine", dv.io.camera.DAVIS.Davis346BiasCF), ("voltage", dv.io.camera.DAVIS.Davis346BiasVDAC))
+
+
+def _apply_biases(dv, camera, biases: dict) -> None:
+    setters = {"coarse_fine": camera.setDavis346BiasCoarseFine, "voltage": camera.setDavis346BiasVoltage}
+    for key, enum in _bias_enums(dv):
         for name, value in biases[key].items():
-            if name not in known:
-                raise ValueError(f"bias file {path}: unknown {key} bias {name!r}; known: {', '.join(known)}")
-            setter(getattr(enum, name), *(value if key == "coarse_fine" else [value]))
+            setters[key](getattr(enum, name), *(value if key == "coarse_fine" else [value]))
 
 
 class Davis346Live(EventCameraSource):
@@ -281,7 +285,7 @@ class Davis346Live(EventCameraSource):
             )
         camera.setExposureDuration(datetime.timedelta(microseconds=round(self.exposure_s * 1e6)))
         if self.biases is not None:
-            _apply_biases(dv, camera, self.biases, self.bias_file)
+            _apply_biases(dv, camera, self.biases)
         self._camera = camera
         self._pending_events: list[np.ndarray] = []
         self._pending_frames: list[CameraFrame] = []

@@ -163,6 +163,12 @@ def build_env(args):
         raise ValueError("--port is required (the follower's serial port; `lerobot-find-port` tells which)")
     if args.max_steps is not None and args.max_steps < 1:
         raise ValueError(f"--max-steps must be >= 1; got {args.max_steps}")
+    if not 0 < args.exposure_s <= 1.0:  # NaN fails too; checked with --replay as well, which ignores it
+        raise ValueError(f"--exposure-s must be in (0, 1] seconds; got {args.exposure_s!r}")
+    if getattr(args, "camera_biases", None) is not None:
+        from evla_sim.real.camera import load_biases
+
+        load_biases(args.camera_biases)  # a bad file is named before the arm or a replay opens
     calibration_dir = args.calibration_dir
     if args.fake_arm and calibration_dir is None:
         import tempfile

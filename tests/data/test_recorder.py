@@ -202,6 +202,20 @@ def test_cli_errors_exit_2_with_a_message(recorded, capsys):
     assert "episodes_per_lux must be an integer >= 0; got -2" in capsys.readouterr().err
     assert main(["--out", str(root), "--width", "0"]) == 2
     assert "width must be an integer >= 1; got 0" in capsys.readouterr().err
+    empty = root.parent / "empty"
+    assert main(["--out", str(empty), "--episodes-per-lux", "0", "--recovery", "0"]) == 2
+    assert "the plan has no episodes" in capsys.readouterr().err and not empty.exists()
+
+
+def test_the_cli_exits_1_when_slots_are_given_up(tmp_path, capsys):
+    """It exited 0 although every expert attempt failed and the dataset lacks the episode."""
+    from evla_sim.data.cli import main
+
+    argv = ["--out", str(tmp_path / "short"), "--task", TASK, "--lux", "200", "--episodes-per-lux", "1",
+            "--recovery", "0", "--width", "86", "--height", "64", "--max-episode-steps", "4", "--max-attempts", "1",
+            "--no-progress"]  # fmt: skip
+    assert main(argv) == 1
+    assert "1 episode slot(s) given up after --max-attempts 1" in capsys.readouterr().err
 
 
 def test_the_cli_records_at_the_size_asked(tmp_path, capsys):

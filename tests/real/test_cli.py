@@ -1,6 +1,7 @@
 """evla-real end to end on an AEDAT4 replay and the fake arm (LeRobot's real follower over
 simulated servos): a committed learned recipe in a dry run and for real, and its errors."""
 
+import json
 import re
 
 import numpy as np
@@ -42,6 +43,16 @@ def test_errors_are_named(replay_file, tmp_path, capsys):
     port = str(tmp_path / "ttyACM7")
     code = main(["--policy", "image_only", "--replay", replay, "--port", port, "--calibration-dir", str(tmp_path)])
     assert code == 2 and "ttyACM7" in capsys.readouterr().err
+    # camera settings are judged with --replay too, which does not use them
+    for bad in ("0", "nan", "5"):
+        assert main(["--policy", "image_only", "--replay", replay, "--fake-arm", "--exposure-s", bad]) == 2
+        assert f"--exposure-s must be in (0, 1] seconds; got {float(bad)!r}" in capsys.readouterr().err
+    biases = tmp_path / "biases.json"
+    for content, reason in (({"coarse_fine": {"Onn": [1, 1]}}, "unknown coarse_fine bias 'Onn'"),
+                            ({"voltage": {"ApsOverflowLevel": 99}}, "must be an integer 0-63; got 99")):  # fmt: skip
+        biases.write_text(json.dumps(content))
+        assert main(["--policy", "image_only", "--replay", replay, "--fake-arm", "--camera-biases", str(biases)]) == 2
+        assert reason in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
