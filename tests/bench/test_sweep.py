@@ -360,3 +360,21 @@ def test_killing_a_sweep_ends_its_pool_workers(tmp_path):
     else:
         os.kill(worker, signal.SIGKILL)
         raise AssertionError(f"pool worker {worker} outlived its killed parent by 20 s")
+
+
+def test_a_learned_policys_episode_runs_on_one_torch_thread_whatever_the_workers():
+    """With OMP_NUM_THREADS = cpus // workers the adapter's episodes differed between --workers
+    1 and 2 (torch sums in a thread-dependent order; the closed loop amplifies it)."""
+    import torch
+
+    from evla_sim.bench.sweeps.sweep import POLICY_THREADS
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        (job,) = plan_jobs(TINY, ["adapter"], configs=[0], env_kwargs={**SMALL, "max_episode_steps": 3})[:1]
+        record = run_job(job)
+        assert record["status"] == "ok" and record["steps"] == 3
+        assert torch.get_num_threads() == POLICY_THREADS == 1
+    finally:
+        torch.set_num_threads(before)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -111,9 +112,18 @@ def rerun_path(rerun_dir: str | Path, job: Job) -> Path:
     return Path(rerun_dir) / f"{name}.rrd"
 
 
+POLICY_THREADS = 1
+"""torch intra-op threads of every episode's policy, whatever the number of workers or cores.
+torch's CPU kernels may sum in a thread-count-dependent order, and the closed loop amplifies the
+last-bit difference: the CNN adapter's Pick-Place episode (configuration 0, 75 lux) ends in
+another arm pose under 2 threads than under 1 (1.3e-3 rad), where image only's is identical; with
+``OMP_NUM_THREADS = cpus // workers`` a sweep's adapter episodes depended on ``--workers``."""
+
+
 def run_job(job: Job, rerun_dir: str | None = None, rerun_failed_only: bool = False) -> dict:
-    """Run one episode (:func:`evla_sim.rollout.run_episode`); returns its results row: the
-    env's partial credit, stages and counters, and the event frame the policy read.
+    """Run one episode (:func:`evla_sim.rollout.run_episode`), its policy on
+    :data:`POLICY_THREADS` torch threads; returns its results row: the env's partial credit,
+    stages and counters, and the event frame the policy read.
 
     With ``rerun_dir`` the episode is logged to ``rerun_dir/<key>.rrd`` (see
     :mod:`evla_sim.viz`); with ``rerun_failed_only`` the file is kept only if the episode did not
@@ -132,6 +142,8 @@ def run_job(job: Job, rerun_dir: str | None = None, rerun_failed_only: bool = Fa
     log = None
     try:
         policy = make_policy(recipe, env, job.variant.event_frame)
+        if "torch" in sys.modules:  # a learned policy: its results must not depend on the worker count
+            sys.modules["torch"].set_num_threads(POLICY_THREADS)
         options = {} if job.config is None else {"config": job.config}
         observers = []
         if rerun_dir is not None:
@@ -225,7 +237,8 @@ def init_worker(workers: int) -> None:
     render or torch import: llvmpipe threads (:func:`evla_sim.sim.render_threads.default_render_threads`)
     and, unless the user set it, ``OMP_NUM_THREADS`` = ``max(1, cpus // workers)``, the
     intra-op threads torch starts with (https://pytorch.org/docs/stable/notes/cpu_threading_torchscript_inference.html),
-    so that learned policies in W workers do not run W x C threads on C cores."""
+    so that W workers do not run W x C threads on C cores (the policy itself then runs on
+    :data:`POLICY_THREADS`)."""
     from evla_sim.sim.render_threads import default_render_threads
 
     default_render_threads(workers)
