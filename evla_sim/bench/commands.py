@@ -11,7 +11,7 @@ import os
 import sys
 from pathlib import Path
 
-from evla_sim.bench.run_command import config_list, interrupted
+from evla_sim.bench.run_command import config_list, interrupted, print_failures
 
 
 def _write_json_atomic(path: Path, payload: dict) -> None:
@@ -77,17 +77,8 @@ def run_expert(args: argparse.Namespace) -> int:
     if args.json:
         _write_json_atomic(Path(args.json), result)
         print(f"wrote {args.json}")
-    _print_failures(result)
+    print_failures(result)
     return 0 if result["failed"] == 0 else 1
-
-
-def _print_failures(result: dict) -> None:
-    """Each failed episode's reason on the console (stderr), not only in results.json."""
-    from evla_sim.bench.sweeps.report import format_failures
-
-    failures = format_failures(result["records"])
-    if failures:
-        print(failures, file=sys.stderr)
 
 
 def run_table1(args: argparse.Namespace) -> int:
@@ -123,7 +114,7 @@ def run_table1(args: argparse.Namespace) -> int:
     )
     print(f"heatmap: {out / 'heatmap.png'}")
     print(f"results: {out}/ (results.json, results.jsonl, results.csv, table.txt)")
-    _print_failures(result)
+    print_failures(result)
     return 0 if result["failed"] == 0 else 1
 
 

@@ -27,6 +27,15 @@ def interrupted(out: Path) -> int:
     return 130
 
 
+def print_failures(result: dict) -> None:
+    """Each failed episode's reason on the console (stderr), not only in results.json."""
+    from evla_sim.bench.sweeps.report import format_failures
+
+    failures = format_failures(result["records"])
+    if failures:
+        print(failures, file=sys.stderr)
+
+
 class UsageError(ValueError):
     """A bad command-line value; :func:`evla_sim.bench.cli.main` prints it argparse-style
     (``evla-bench run: error: ...``, with the usage) and exits with status 2."""
@@ -162,7 +171,7 @@ def _check_run_policies(args: argparse.Namespace, preset) -> None:
 def run_sweep_command(args: argparse.Namespace) -> int:
     """``evla-bench run``, its arguments checked (:func:`check_run_args`, called by
     :func:`evla_sim.bench.cli.main`)."""
-    from evla_sim.bench.sweeps.report import format_failures, format_tables
+    from evla_sim.bench.sweeps.report import format_tables
     from evla_sim.bench.sweeps.run_sweep import run_sweep
 
     out = Path(args.out or f"evla-runs/{args.preset}")
@@ -203,7 +212,5 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         + f"); {result['failed']} failed"
     )
     print(f"wrote {out}/results.json, results.csv, table.txt, heatmap.png")
-    failures = format_failures(result["records"])
-    if failures:
-        print(failures, file=sys.stderr)
+    print_failures(result)
     return 0 if result["failed"] == 0 else 1

@@ -120,13 +120,12 @@ def read_recording(root: Path) -> dict:
     return json.loads(meta.read_text())
 
 
-def open_dataset(root: Path):
-    """The LeRobotDataset at ``root`` (local files only) and its ``recording.json``, for a dataset
-    that :func:`read_recording` has checked."""
+def open_dataset(root: Path, recording: dict):
+    """The LeRobotDataset at ``root`` (local files only), a dataset that :func:`read_recording`
+    has checked and whose ``recording.json`` it returned as ``recording``."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    recording = json.loads(metadata_path(root).read_text())
-    return LeRobotDataset(recording.get("repo_id", "evla-sim/local"), root=root), recording
+    return LeRobotDataset(recording.get("repo_id", "evla-sim/local"), root=root)
 
 
 @dataclass
@@ -252,25 +251,30 @@ def build_cache(
     config: EvlaConfig,
     cache_root: str | Path,
     progress: bool = True,
+    recordings: list[dict] | None = None,
 ) -> TrainingCache:
     """The cache of ``datasets`` (one dataset folder or a list, concatenated in order) for
     ``config`` under ``cache_root``: reused if one with the same hash is there, else built
-    (decoded once; see the module docstring).
+    (decoded once; see the module docstring). ``recordings``: what :func:`read_recording`
+    returned for each dataset, when the caller has already checked them (they are then not
+    checked again); None: checked here.
 
     Raises:
         DatasetError: a dataset folder or one of its needed features is missing, a dataset is
             damaged (:func:`read_recording`), or a folder is given twice.
     """
     roots, cache_root = dataset_roots(datasets), Path(cache_root)
-    for root in roots:
-        read_recording(root)
+    if recordings is None:
+        recordings = [read_recording(root) for root in roots]
+    if len(recordings) != len(roots):
+        raise ValueError(f"recordings: {len(recordings)} for {len(roots)} datasets")
     digest, covered = cache_key(roots, config)
     final = cache_root / digest[:16]
     if (final / "manifest.json").is_file() and json.loads((final / "manifest.json").read_text()).get("hash") == digest:
         return open_cache(final)
 
     t0 = time.perf_counter()
-    opened = [open_dataset(root) for root in roots]
+    opened = [(open_dataset(root, recording), recording) for root, recording in zip(roots, recordings)]
     spec = config.event_frame_spec
     tables = [
         ds.hf_dataset.select_columns(

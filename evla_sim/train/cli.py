@@ -202,7 +202,13 @@ def run(args: argparse.Namespace) -> int:
     else:
         config = make_config(args, recordings)
     try:
-        cache = build_cache(args.dataset, config, args.cache_dir or args.out / "cache", progress=not args.no_progress)
+        cache = build_cache(
+            args.dataset,
+            config,
+            args.cache_dir or args.out / "cache",
+            progress=not args.no_progress,
+            recordings=recordings,  # checked above: the file checks read every episode's metadata
+        )
     except DatasetError as err:
         raise UsageError(f"--dataset: {err}") from None
     try:

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from evla_sim.bench.paper.evaluations import EVALUATIONS
+from evla_sim.bench.sweeps.compare import episode_points
 from evla_sim.bench.sweeps.stats import bootstrap_mean_interval, sign_flip_test
 from evla_sim.records import write_atomic
 
@@ -35,18 +36,13 @@ def _episode_key(job: dict) -> tuple:
 
 
 def _scores(results: dict, policy: str) -> dict[tuple, tuple[float, float, bool]]:
-    """{episode key: (lux, partial credit 0-1, success)} of one policy's episodes."""
+    """{episode key: (lux, partial credit in points, success)} of one policy's episodes."""
     out = {}
     for record in results["records"]:
         job = record["job"]
-        if job["policy"] != policy:
-            continue
-        ok = record["status"] == "ok"
-        out[_episode_key(job)] = (
-            float(job["condition"]["lux"]),
-            float(record["score"]) if ok else 0.0,
-            ok and bool(record.get("is_success")),
-        )
+        if job["policy"] == policy:
+            success = record["status"] == "ok" and bool(record.get("is_success"))
+            out[_episode_key(job)] = (float(job["condition"]["lux"]), episode_points(record), success)
     return out
 
 
@@ -60,7 +56,7 @@ def paired_comparison(results: dict, policy: str, baseline: str) -> list[dict]:
     rows = []
     for lux in sorted(by_lux, reverse=True):
         pairs = by_lux[lux]
-        diffs = np.array([100.0 * (a[1] - b[1]) for a, b in pairs])
+        diffs = np.array([a[1] - b[1] for a, b in pairs])
         lo, hi = bootstrap_mean_interval(diffs)
         p, how = sign_flip_test(diffs / 100.0)
         rows.append(

@@ -187,7 +187,8 @@ def _episodes(records: list[dict], path: Path) -> dict[tuple, dict[tuple, dict]]
     return out
 
 
-def _points(record: dict) -> float:
+def episode_points(record: dict) -> float:
+    """An episode's partial credit in points (0-100); a failed episode scores 0."""
     return 100.0 * float(record["score"]) if record["status"] == "ok" else 0.0
 
 
@@ -227,7 +228,7 @@ def compare_records(
             if episodes is None:
                 sides[side] = None
                 continue
-            points = [_points(r) for r in episodes.values()]
+            points = [episode_points(r) for r in episodes.values()]
             sides[side] = {
                 "mean_points": float(np.mean(points)),
                 "n": len(points),
@@ -254,13 +255,14 @@ def compare_records(
         difference = sides["new"]["mean_points"] - sides["baseline"]["mean_points"]
         paired = [place for place in base_eps if place in new_eps]
         if paired:
-            diffs = [(_points(new_eps[k]) - _points(base_eps[k])) / 100.0 for k in paired]
+            diffs = [(episode_points(new_eps[k]) - episode_points(base_eps[k])) / 100.0 for k in paired]
             p, how = sign_flip_test(diffs)
             test = f"paired sign-flip, {how}"
             smallest_p = 2.0 ** (1 - len(paired))
         else:
             p, how = permutation_test(
-                [_points(r) / 100.0 for r in new_eps.values()], [_points(r) / 100.0 for r in base_eps.values()]
+                [episode_points(r) / 100.0 for r in new_eps.values()],
+                [episode_points(r) / 100.0 for r in base_eps.values()],
             )
             test = f"unpaired permutation, {how}"
             n1, n2 = len(new_eps), len(base_eps)
