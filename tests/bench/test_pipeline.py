@@ -234,11 +234,54 @@ def test_the_paper_study_names_known_presets_variants_and_policies(tmp_path):
         assert all(study.PAPER_STUDY.dataset(d) for d in plan.datasets)
 
 
-def test_lux_below_half_interpolates_between_the_bracketing_levels():
-    assert paper_comparison.lux_below_half({75: 100, 40: 80, 35: 70, 30: 35, 25: 0})["between"] == [35, 30]
-    assert np.isclose(paper_comparison.lux_below_half({75: 100, 40: 80, 35: 70, 30: 30})["lux"], 32.5)
-    assert paper_comparison.lux_below_half({75: 40})["note"] == "below 50 % already at 75 lux"
-    assert paper_comparison.lux_below_half({75: 100, 20: 90})["lux"] is None
+def test_below_half_interpolates_between_the_bracketing_levels():
+    assert paper_comparison.below_half({75: 100, 40: 80, 35: 70, 30: 35, 25: 0})["between"] == [35, 30]
+    assert np.isclose(paper_comparison.below_half({75: 100, 40: 80, 35: 70, 30: 30})["level"], 32.5)
+    assert paper_comparison.below_half({75: 40})["note"] == "below 50 % already at 75 lux"
+    assert paper_comparison.below_half({75: 100, 20: 90})["level"] is None
+
+
+def test_below_half_goes_to_longer_exposures_for_the_blur_table():
+    """Tab. 3's axis is exposure: harsher is longer, so the curve is read from 100 ms up (the
+    paper's image-only Pick-Place row falls below 50 % between 200 and 300 ms)."""
+    paper = paper_comparison.PAPER["blur"]
+    assert paper["unit"] == "ms" and paper["levels"] == (100, 200, 300, 400, 500, 1000)
+    curve = dict(zip(paper["levels"], paper["rows"]["image_only"][1]))
+    half = paper_comparison.below_half(curve, "ms")
+    assert half["between"] == [200, 300] and np.isclose(half["level"], 200 + 35 / 45 * 100)
+    assert half["note"].endswith("ms (between 200 and 300)")
+
+
+def test_the_blur_table_keys_the_sweep_by_exposure_not_lux(tmp_path):
+    """The blur preset's conditions lower the lux as the exposure grows; the comparison reads
+    each episode's exposure, so its columns are the paper's 100 .. 1000 ms."""
+    from dataclasses import asdict
+
+    from evla_sim.bench.sweeps.presets import get_preset
+
+    records = []
+    for condition in get_preset("blur").conditions:
+        job = {"policy": "adapter", "variant": {"label": ""}, "condition": asdict(condition)}
+        records.append({"job": job, "is_success": condition.exposure_s <= 0.3, "status": "ok", "score": 1.0})
+    (tmp_path / "blur").mkdir()
+    (tmp_path / "blur" / "results.json").write_text(json.dumps({"records": records, "context": {}}))
+    table = paper_comparison.compare(tmp_path)["blur"]
+    adapter = next(row for row in table["rows"] if row["row"] == "adapter")
+    assert list(adapter["sim"]) == ["100", "200", "300", "400", "500", "1000"]
+    assert adapter["sim"]["300"]["successes"] == 1 and adapter["sim"]["400"]["successes"] == 0
+    assert adapter["sim_below_half"]["between"] == [300, 400]
+    assert "| method | | 100 ms | 200 ms | 300 ms | 400 ms | 500 ms | 1000 ms | < 50 % |" in (
+        paper_comparison.to_markdown({"blur": table})
+    )
+
+
+def test_a_paper_row_must_give_one_value_per_level():
+    from evla_sim.bench.paper.evaluations import PaperTable
+
+    with pytest.raises(ValueError, match="row 'a' has 2 values for 3 levels"):
+        PaperTable("t", (75, 40, 20), {"a": ("A", (1, 2))})
+    with pytest.raises(ValueError, match="unknown unit 'kelvin'"):
+        PaperTable("t", (75,), {}, unit="kelvin")
 
 
 def test_measured_cells_count_failed_episodes_as_unsuccessful():

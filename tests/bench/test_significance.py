@@ -29,7 +29,22 @@ def test_failed_episodes_score_zero_and_equal_policies_give_p_one():
     records = [record("a", 75, 0, 0.5), record("b", 75, 0, 0.0, status="failed")]
     records += [record("a", 20, c, 0.5) for c in range(3)] + [record("b", 20, c, 0.5) for c in range(3)]
     rows = paired_comparison({"records": records}, "a", "b")
-    assert [r["lux"] for r in rows] == [75.0, 20.0]  # brightest first
+    assert [r["level"] for r in rows] == [75.0, 20.0] and rows[0]["unit"] == "lux"  # brightest first
     assert rows[0]["difference_points"] == 50.0
     assert rows[1]["difference_points"] == 0.0 and rows[1]["p"] == 1.0
     assert paired_comparison({"records": records}, "a", "nobody") == []
+
+
+def test_exposure_levels_are_compared_mildest_first():
+    """Tab. 3 (unit ms): rows from the shortest exposure, keyed by exposure, not by the lux the
+    blur preset lowers with it."""
+
+    def blurred(policy, ms, score):
+        out = record(policy, 2000.0 / ms, 0, score)
+        out["job"]["condition"].update(label=f"{ms:g} ms", exposure_s=ms / 1000.0)
+        return out
+
+    records = [blurred("adapter", ms, 1.0) for ms in (1000, 100)] + [blurred("image_only", ms, 0.0) for ms in (100, 1000)]
+    rows = paired_comparison({"records": records}, "adapter", "image_only", unit="ms")
+    assert [(r["level"], r["unit"]) for r in rows] == [(100.0, "ms"), (1000.0, "ms")]
+    assert "| 100 ms |" in to_markdown({"blur": rows})

@@ -6,6 +6,10 @@ with (title, lux levels, success % per method, and the pairs of methods its clai
 :mod:`evla_sim.bench.paper.significance` tests the pairs, and
 :mod:`evla_sim.bench.paper.pipeline` runs the sweeps. Paper: "E-VLA: Event-Augmented
 Vision-Language-Action Model for Dark and Blurred Scenes", Pick-Place, 20 real trials per cell.
+
+A table's columns are levels of one degradation: scene illuminance (``unit="lux"``, harsher
+when darker) or APS exposure time (``unit="ms"``, harsher when longer; the ``blur`` preset keeps
+lux x exposure at the well-lit 200 lux x 10 ms, so the frames stay as bright and blur more).
 """
 
 from __future__ import annotations
@@ -17,18 +21,51 @@ from evla_sim.envs import STUDY_EPISODE_STEPS
 PICK_PLACE = "EVLA/PickPlace-v0"
 
 
+UNITS: dict[str, str] = {
+    "lux": "scene illuminance (lux); harsher when lower",
+    "ms": "APS exposure time (ms); harsher when longer",
+}
+"""The degradations a table's columns can step through (module docstring)."""
+
+
+def condition_level(condition: dict, unit: str) -> float:
+    """A sweep condition's (``{"lux", "exposure_s", ...}``) level on a table's axis: its lux,
+    or its exposure in ms."""
+    if unit == "lux":
+        return float(condition["lux"])
+    if unit == "ms":
+        return round(1000.0 * float(condition["exposure_s"]), 6)
+    raise ValueError(f"unknown table unit {unit!r}; known: {', '.join(UNITS)}")
+
+
+def mildest_first(levels, unit: str) -> list[float]:
+    """``levels`` from the mildest to the harshest: lux descending, exposure ascending."""
+    return sorted(levels, reverse=unit == "lux")
+
+
 @dataclass(frozen=True)
 class PaperTable:
-    """One of the paper's tables: ``title``, its ``lux`` levels and ``rows`` {sim row (a policy,
-    or ``"policy / variant"``): (the paper's label, its success % per level, or None: no paper
-    row)}; ``rows_from`` {row: evaluation} names rows another evaluation's sweep scored;
-    ``comparisons`` the (policy, baseline) pairs the paper's claims rest on."""
+    """One of the paper's tables: ``title``, its column ``levels`` in ``unit`` (a key of
+    :data:`UNITS`) and ``rows`` {sim row (a policy, or ``"policy / variant"``): (the paper's
+    label, its success % per level, or None: no paper row)}; ``rows_from`` {row: evaluation}
+    names rows another evaluation's sweep scored; ``comparisons`` the (policy, baseline) pairs
+    the paper's claims rest on."""
 
     title: str
-    lux: tuple[float, ...]
+    levels: tuple[float, ...]
     rows: dict[str, tuple[str, tuple[float | None, ...] | None]]
     rows_from: dict[str, str] = field(default_factory=dict)
     comparisons: tuple[tuple[str, str], ...] = ()
+    unit: str = "lux"
+
+    def __post_init__(self):
+        if self.unit not in UNITS:
+            raise ValueError(f"PaperTable {self.title!r}: unknown unit {self.unit!r}; known: {', '.join(UNITS)}")
+        for row, (_, values) in self.rows.items():
+            if values is not None and len(values) != len(self.levels):
+                raise ValueError(
+                    f"PaperTable {self.title!r}: row {row!r} has {len(values)} values for {len(self.levels)} levels"
+                )
 
 
 @dataclass(frozen=True)
@@ -59,6 +96,7 @@ class EvaluationPlan:
 
 _TAB1_LUX = (75, 40, 35, 30, 25, 20)
 _ADAPTER_TAB1 = (100, 100, 95, 90, 90, 90)
+_MIX_PAIRS = (("adapter", "image_only"), ("overlay", "image_only"), ("adapter", "overlay"))
 
 EVALUATIONS: tuple[EvaluationPlan, ...] = (
     EvaluationPlan(
@@ -76,7 +114,7 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
                 "adapter": ("Event adapter", _ADAPTER_TAB1),
                 "scripted_expert": ("(scripted expert: no paper row)", None),
             },
-            comparisons=(("adapter", "image_only"), ("overlay", "image_only"), ("adapter", "overlay")),
+            comparisons=_MIX_PAIRS,
         ),
     ),
     EvaluationPlan(
@@ -97,6 +135,25 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
                 ("overlay_200lux", "image_only_200lux"),
                 ("adapter_200lux", "overlay_200lux"),
             ),
+        ),
+    ),
+    # Tab. 3: the mix policies (trained without blur) under exposures of 100-1000 ms, the light
+    # lowered to keep 200 lux x 10 ms (the ``blur`` preset); the paper's Pick-Place columns. No
+    # expert row: it reads the physics state only, which the exposure does not change.
+    EvaluationPlan(
+        "blur",
+        "blur",
+        ("image_only", "overlay", "adapter"),
+        paper=PaperTable(
+            "Tab. 3: motion blur (exposure 100-1000 ms at 200 lux x 10 ms of light; trained without blur)",
+            (100, 200, 300, 400, 500, 1000),
+            {
+                "image_only": ("Image only", (100, 85, 40, 30, 15, 0)),
+                "overlay": ("Overlay", (100, 100, 90, 60, 60, 20)),
+                "adapter": ("Event adapter", (100, 100, 85, 85, 50, 25)),
+            },
+            comparisons=_MIX_PAIRS,
+            unit="ms",
         ),
     ),
     EvaluationPlan(

@@ -1,9 +1,9 @@
 """The sim's tables beside the paper's: success rates of "E-VLA: Event-Augmented
 Vision-Language-Action Model for Dark and Blurred Scenes" (Pick-Place, 20 trials per cell:
-Tab. 1, Tab. 2, Tab. 4, Tab. S1, Tab. S4 and the augmentation ablation) next to what
+Tab. 1, Tab. 2, Tab. 3, Tab. 4, Tab. S1, Tab. S4 and the augmentation ablation) next to what
 ``benchmarks/results/<evaluation>/results.json`` measured, with 95 % Wilson intervals of the
-sim's success rate, its partial credit, and the illuminance at which each method falls below
-50 % success (linear between the two levels that bracket it).
+sim's success rate, its partial credit, and the level (illuminance, or exposure for Tab. 3) at
+which each method falls below 50 % success (linear between the two levels that bracket it).
 """
 
 from __future__ import annotations
@@ -12,41 +12,43 @@ import itertools
 import json
 from pathlib import Path
 
-from evla_sim.bench.paper.evaluations import EVALUATIONS
+from evla_sim.bench.paper.evaluations import EVALUATIONS, condition_level, mildest_first
 from evla_sim.bench.sweeps.stats import wilson_interval
 from evla_sim.records import write_atomic
 
 PAPER: dict[str, dict] = {
     plan.name: {
         "title": plan.paper.title,
-        "lux": plan.paper.lux,
+        "levels": plan.paper.levels,
+        "unit": plan.paper.unit,
         "rows": plan.paper.rows,
         "rows_from": plan.paper.rows_from,
     }
     for plan in EVALUATIONS
     if plan.paper is not None
 }
-"""Per evaluation: its title, lux levels and rows ``{sim row: (paper label, paper success % per
-level or None)}``; ``rows_from`` names rows scored by another evaluation's sweep (each from its
-:class:`~evla_sim.bench.paper.evaluations.PaperTable`)."""
+"""Per evaluation: its title, levels in its unit (lux, or exposure ms) and rows ``{sim row:
+(paper label, paper success % per level or None)}``; ``rows_from`` names rows scored by another
+evaluation's sweep (each from its :class:`~evla_sim.bench.paper.evaluations.PaperTable`)."""
 
 
-def measured_cells(results: dict) -> dict[str, dict[float, dict]]:
-    """{row: {lux: {"n", "successes", "success_pct", "ci95_pct", "partial_pct"}}} of a sweep's
-    results.json (one task); failed episodes count as unsuccessful with score 0."""
+def measured_cells(results: dict, unit: str = "lux") -> dict[str, dict[float, dict]]:
+    """{row: {level: {"n", "successes", "success_pct", "ci95_pct", "partial_pct"}}} of a sweep's
+    results.json (one task), each condition at its level in ``unit`` (lux, or exposure ms);
+    failed episodes count as unsuccessful with score 0."""
     cells: dict[str, dict[float, list]] = {}
     for rec in results["records"]:
         job = rec["job"]
         row = f"{job['policy']} / {job['variant']['label']}" if job["variant"]["label"] else job["policy"]
-        cells.setdefault(row, {}).setdefault(float(job["condition"]["lux"]), []).append(rec)
+        cells.setdefault(row, {}).setdefault(condition_level(job["condition"], unit), []).append(rec)
     out: dict[str, dict[float, dict]] = {}
-    for row, by_lux in cells.items():
+    for row, by_level in cells.items():
         out[row] = {}
-        for lux, recs in by_lux.items():
+        for level, recs in by_level.items():
             n = len(recs)
             wins = sum(bool(r.get("is_success")) and r["status"] == "ok" for r in recs)
             lo, hi = wilson_interval(wins, n)
-            out[row][lux] = {
+            out[row][level] = {
                 "n": n,
                 "successes": wins,
                 "success_pct": 100.0 * wins / n,
@@ -56,20 +58,21 @@ def measured_cells(results: dict) -> dict[str, dict[float, dict]]:
     return out
 
 
-def lux_below_half(levels: dict[float, float]) -> dict:
-    """Where a success curve ``{lux: success %}`` first falls below 50 % going darker:
-    ``{"lux": interpolated lux or None, "between": [brighter, darker] or None, "note": text}``."""
-    ordered = sorted(levels.items(), reverse=True)
+def below_half(curve: dict[float, float], unit: str = "lux") -> dict:
+    """Where a success curve ``{level: success %}`` first falls below 50 % going harsher (darker
+    in lux, longer in exposure ms): ``{"level": interpolated level or None, "between": [milder,
+    harsher] or None, "note": text}``."""
+    ordered = [(level, curve[level]) for level in mildest_first(curve, unit)]
     if not ordered:
-        return {"lux": None, "between": None, "note": "no levels"}
+        return {"level": None, "between": None, "note": "no levels"}
     if ordered[0][1] < 50:
-        return {"lux": None, "between": None, "note": f"below 50 % already at {ordered[0][0]:g} lux"}
-    for (bright, s_bright), (dark, s_dark) in itertools.pairwise(ordered):
-        if s_dark < 50:
-            frac = (s_bright - 50) / (s_bright - s_dark)
-            lux = bright + frac * (dark - bright)
-            return {"lux": lux, "between": [bright, dark], "note": f"~{lux:.0f} lux (between {bright:g} and {dark:g})"}
-    return {"lux": None, "between": None, "note": f"at or above 50 % down to {ordered[-1][0]:g} lux"}
+        return {"level": None, "between": None, "note": f"below 50 % already at {ordered[0][0]:g} {unit}"}
+    for (mild, s_mild), (harsh, s_harsh) in itertools.pairwise(ordered):
+        if s_harsh < 50:
+            level = mild + (s_mild - 50) / (s_mild - s_harsh) * (harsh - mild)
+            note = f"~{level:.0f} {unit} (between {mild:g} and {harsh:g})"
+            return {"level": level, "between": [mild, harsh], "note": note}
+    return {"level": None, "between": None, "note": f"at or above 50 % through {ordered[-1][0]:g} {unit}"}
 
 
 def _fmt(v) -> str:
@@ -81,24 +84,26 @@ def compare_evaluation(name: str, results: dict, where: str, borrowed: dict | No
     found at ``where`` (a path, for the report); ``borrowed`` adds rows measured by other sweeps
     (:func:`measured_cells` of them, by row)."""
     paper = PAPER[name]
-    cells = {**measured_cells(results), **(borrowed or {})}
+    unit = paper["unit"]
+    cells = {**measured_cells(results, unit), **(borrowed or {})}
     rows = []
     for row, (paper_label, paper_values) in paper["rows"].items():
         sim = cells.get(row, {})
-        paper_curve = dict(zip(paper["lux"], paper_values)) if paper_values else {}
+        paper_curve = dict(zip(paper["levels"], paper_values)) if paper_values else {}
         rows.append(
             {
                 "row": row,
                 "paper_label": paper_label,
                 "paper_success_pct": {str(k): v for k, v in paper_curve.items()},
-                "sim": {f"{lux:g}": c for lux, c in sorted(sim.items(), reverse=True)},
-                "sim_below_half": lux_below_half({lux: c["success_pct"] for lux, c in sim.items()}),
-                "paper_below_half": lux_below_half({k: v for k, v in paper_curve.items() if v is not None}),
+                "sim": {f"{level:g}": sim[level] for level in mildest_first(sim, unit)},
+                "sim_below_half": below_half({level: c["success_pct"] for level, c in sim.items()}, unit),
+                "paper_below_half": below_half({k: v for k, v in paper_curve.items() if v is not None}, unit),
             }
         )
     return {
         "title": paper["title"],
-        "lux": list(paper["lux"]),
+        "levels": list(paper["levels"]),
+        "unit": unit,
         "rows": rows,
         "results": where,
         "commit": results["context"].get("git_commit"),
@@ -120,7 +125,7 @@ def compare(results_dir: Path) -> dict:
         for row, source in paper.get("rows_from", {}).items():
             source_path = Path(results_dir) / source / "results.json"
             if source_path.is_file():
-                borrowed[row] = measured_cells(json.loads(source_path.read_text())).get(row, {})
+                borrowed[row] = measured_cells(json.loads(source_path.read_text()), paper["unit"]).get(row, {})
                 where += f"; row {row} from benchmarks/results/{source}/"
         out[name] = compare_evaluation(name, json.loads(path.read_text()), where, borrowed)
     return out
@@ -133,12 +138,12 @@ def to_markdown(comparison: dict) -> str:
         (
             "Each sim cell: success % of its episodes (the fixed configurations x seeds of the run), its 95 % Wilson "
             "interval, the mean partial credit (pick 50 % + place 50 %) and the number of episodes n. Paper cells: success % of 20 "
-            "real trials. `< 50 %` gives where each curve first falls below 50 % success, linear in lux "
-            "between the two bracketing levels."
+            "real trials. `< 50 %` gives where each curve first falls below 50 % success going darker (or, "
+            "for blur, to longer exposures), linear between the two bracketing levels."
         ),
     ]
     for table in comparison.values():
-        lux = table["lux"]
+        levels, unit = table["levels"], table["unit"]
         blocks += [
             "",
             f"## {table['title']}",
@@ -155,16 +160,16 @@ def to_markdown(comparison: dict) -> str:
                 ),
                 "",
             ]
-        blocks.append("| method | | " + " | ".join(f"{lx:g} lux" for lx in lux) + " | < 50 % |")
-        blocks.append("|---|---|" + "---|" * (len(lux) + 1))
+        blocks.append("| method | | " + " | ".join(f"{lv:g} {unit}" for lv in levels) + " | < 50 % |")
+        blocks.append("|---|---|" + "---|" * (len(levels) + 1))
         for row in table["rows"]:
             paper = row["paper_success_pct"]
             if paper:
-                cells = " | ".join(_fmt(paper.get(str(lx))) for lx in lux)
+                cells = " | ".join(_fmt(paper.get(str(lv))) for lv in levels)
                 blocks.append(f"| {row['paper_label']} | paper | {cells} | {row['paper_below_half']['note']} |")
             sim_cells = []
-            for lx in lux:
-                c = row["sim"].get(f"{lx:g}")
+            for lv in levels:
+                c = row["sim"].get(f"{lv:g}")
                 sim_cells.append(
                     "-"
                     if c is None

@@ -1,6 +1,7 @@
 """The paper's key comparisons, tested on matched episodes rather than read off the tables.
 
-For each evaluation in :data:`COMPARISONS` and each lux level, two policies are compared on the
+For each evaluation in :data:`COMPARISONS` and each level of its table (lux, or exposure ms for
+Tab. 3), two policies are compared on the
 episodes both ran (the same task, condition, event-frame variant, fixed configuration and seed):
 the mean difference of their partial credit in points (0-100 per episode; a failed episode
 scores 0), its 95 % percentile-bootstrap interval, and the two-sided p of the exact sign-flip
@@ -16,16 +17,18 @@ from pathlib import Path
 
 import numpy as np
 
-from evla_sim.bench.paper.evaluations import EVALUATIONS
+from evla_sim.bench.paper.evaluations import EVALUATIONS, condition_level, mildest_first
 from evla_sim.bench.sweeps.compare import episode_points
 from evla_sim.bench.sweeps.stats import bootstrap_mean_interval, sign_flip_test
 from evla_sim.records import write_atomic
 
-COMPARISONS: dict[str, tuple[tuple[str, str], ...]] = {
-    plan.name: plan.paper.comparisons for plan in EVALUATIONS if plan.paper is not None and plan.paper.comparisons
+COMPARISONS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
+    plan.name: (plan.paper.comparisons, plan.paper.unit)
+    for plan in EVALUATIONS
+    if plan.paper is not None and plan.paper.comparisons
 }
-"""Per evaluation: the (policy, baseline) pairs the paper's claims rest on (Tab. 1: the mix
-policies; Tab. 2: those trained at 200 lux only), from its
+"""Per evaluation: the (policy, baseline) pairs the paper's claims rest on (Tab. 1 and Tab. 3:
+the mix policies; Tab. 2: those trained at 200 lux only) and its table's unit, from its
 :class:`~evla_sim.bench.paper.evaluations.PaperTable`."""
 
 ALPHA = 0.05
@@ -35,27 +38,29 @@ def _episode_key(job: dict) -> tuple:
     return job["task"], job["condition"]["label"], job["variant"]["label"], job.get("config"), job["seed"]
 
 
-def _scores(results: dict, policy: str) -> dict[tuple, tuple[float, float, bool]]:
-    """{episode key: (lux, partial credit in points, success)} of one policy's episodes."""
+def _scores(results: dict, policy: str, unit: str) -> dict[tuple, tuple[float, float, bool]]:
+    """{episode key: (level in ``unit``, partial credit in points, success)} of one policy's
+    episodes."""
     out = {}
     for record in results["records"]:
         job = record["job"]
         if job["policy"] == policy:
             success = record["status"] == "ok" and bool(record.get("is_success"))
-            out[_episode_key(job)] = (float(job["condition"]["lux"]), episode_points(record), success)
+            out[_episode_key(job)] = (condition_level(job["condition"], unit), episode_points(record), success)
     return out
 
 
-def paired_comparison(results: dict, policy: str, baseline: str) -> list[dict]:
-    """One row per lux level (brightest first) of ``policy`` against ``baseline`` on their
-    matched episodes of one sweep's results.json; empty when either has no episodes."""
-    mine, theirs = _scores(results, policy), _scores(results, baseline)
-    by_lux: dict[float, list[tuple]] = {}
+def paired_comparison(results: dict, policy: str, baseline: str, unit: str = "lux") -> list[dict]:
+    """One row per level in ``unit`` (lux or exposure ms; mildest first) of ``policy`` against
+    ``baseline`` on their matched episodes of one sweep's results.json; empty when either has no
+    episodes."""
+    mine, theirs = _scores(results, policy, unit), _scores(results, baseline, unit)
+    by_level: dict[float, list[tuple]] = {}
     for key in sorted(set(mine) & set(theirs), key=str):
-        by_lux.setdefault(mine[key][0], []).append((mine[key], theirs[key]))
+        by_level.setdefault(mine[key][0], []).append((mine[key], theirs[key]))
     rows = []
-    for lux in sorted(by_lux, reverse=True):
-        pairs = by_lux[lux]
+    for level in mildest_first(by_level, unit):
+        pairs = by_level[level]
         diffs = np.array([a[1] - b[1] for a, b in pairs])
         lo, hi = bootstrap_mean_interval(diffs)
         p, how = sign_flip_test(diffs / 100.0)
@@ -63,7 +68,8 @@ def paired_comparison(results: dict, policy: str, baseline: str) -> list[dict]:
             {
                 "policy": policy,
                 "baseline": baseline,
-                "lux": lux,
+                "level": level,
+                "unit": unit,
                 "n": len(pairs),
                 "successes": sum(a[2] for a, _ in pairs),
                 "baseline_successes": sum(b[2] for _, b in pairs),
@@ -80,11 +86,11 @@ def compare(results_dir: Path) -> dict[str, list[dict]]:
     """Every comparison of :data:`COMPARISONS` whose evaluation has a results.json under
     ``results_dir``."""
     out = {}
-    for name, pairs in COMPARISONS.items():
+    for name, (pairs, unit) in COMPARISONS.items():
         path = Path(results_dir) / name / "results.json"
         if path.is_file():
             results = json.loads(path.read_text())
-            out[name] = [row for a, b in pairs for row in paired_comparison(results, a, b)]
+            out[name] = [row for a, b in pairs for row in paired_comparison(results, a, b, unit)]
     return out
 
 
@@ -101,13 +107,13 @@ def to_markdown(comparison: dict[str, list[dict]]) -> str:
         lines += [
             f"## {name}",
             "",
-            "| policy | baseline | lux | successes (of n) | difference (points) | 95 % interval | p |",
+            "| policy | baseline | level | successes (of n) | difference (points) | 95 % interval | p |",
         ]
         lines.append("|---|---|---|---|---|---|---|")
         for r in rows:
             p = f"{r['p']:.3g}" if r["p"] >= ALPHA else f"**{r['p']:.3g}**"
             lines.append(
-                f"| `{r['policy']}` | `{r['baseline']}` | {r['lux']:g} | {r['successes']} / "
+                f"| `{r['policy']}` | `{r['baseline']}` | {r['level']:g} {r['unit']} | {r['successes']} / "
                 f"{r['baseline_successes']} (of {r['n']}) | {r['difference_points']:+.1f} | "
                 f"{r['ci95_points'][0]:+.1f} .. {r['ci95_points'][1]:+.1f} | {p} |"
             )
