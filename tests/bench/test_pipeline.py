@@ -360,3 +360,17 @@ def test_a_warm_started_policy_trains_after_its_source_and_retrains_when_the_sou
     assert "init_from" not in POLICY.training_dict()  # plans without a warm start keep their hashes
     with pytest.raises(ValueError, match="init_from 'tiny_image' must name a policy listed before it"):
         study.Study((DATASET,), (follower, POLICY), ())
+
+
+def test_an_evaluation_cuts_its_presets_tasks_and_names_one_the_preset_lacks(tmp_path):
+    """Tab. 3 runs the blur preset's Pick-Place only (the study has no Sorting policies yet);
+    a task the preset does not hold is refused by name."""
+    from evla_sim.bench.paper import study
+
+    pipeline = Pipeline(tmp_path, progress=False)
+    blur = study.PAPER_STUDY.evaluation("blur")
+    assert pipeline.preset(blur).tasks == ("EVLA/PickPlace-v0",)
+    assert "tasks" in blur.to_dict() and "tasks" not in study.PAPER_STUDY.evaluation("lowlight").to_dict()
+    wrong = study.EvaluationPlan("x", "lowlight", ("image_only",), tasks=("EVLA/Sorting-v0",))
+    with pytest.raises(ValueError, match=r"preset 'lowlight' has no task \['EVLA/Sorting-v0'\]"):
+        pipeline.preset(wrong)

@@ -74,8 +74,9 @@ class EvaluationPlan:
     ``benchmarks/results/<name>``: the fixed configurations ``configs`` (None: all 10) x
     ``seeds``, each episode cut at ``max_episode_steps`` (the study's cut,
     :data:`evla_sim.envs.STUDY_EPISODE_STEPS`); ``variants`` keeps only the preset's rows of
-    those labels and ``lux`` its columns at those levels (all if empty). ``paper``: the paper's
-    table it reproduces (not part of what the sweep runs, so not of its inputs' hash)."""
+    those labels, ``lux`` its columns at those levels and ``tasks`` its tasks of those ids (all
+    if empty). ``paper``: the paper's table it reproduces (not part of what the sweep runs, so
+    not of its inputs' hash)."""
 
     name: str
     preset: str
@@ -85,12 +86,16 @@ class EvaluationPlan:
     max_episode_steps: int = STUDY_EPISODE_STEPS[PICK_PLACE]
     lux: tuple[float, ...] = ()
     configs: tuple[int, ...] | None = None
+    tasks: tuple[str, ...] = ()
     paper: PaperTable | None = None
 
     def to_dict(self) -> dict:
-        """What the sweep runs (all fields but ``paper``)."""
+        """What the sweep runs (all fields but ``paper``; ``tasks`` only when it cuts the
+        preset's, so the inputs of the evaluations that run all of them hash as before)."""
         out = asdict(self)
         del out["paper"]
+        if not self.tasks:
+            del out["tasks"]
         return out
 
 
@@ -138,12 +143,14 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
         ),
     ),
     # Tab. 3: the mix policies (trained without blur) under exposures of 100-1000 ms, the light
-    # lowered to keep 200 lux x 10 ms (the ``blur`` preset); the paper's Pick-Place columns. No
-    # expert row: it reads the physics state only, which the exposure does not change.
+    # lowered to keep 200 lux x 10 ms (the ``blur`` preset); the paper's Pick-Place columns (its
+    # Sorting columns need Sorting policies, which the study does not train yet). No expert row:
+    # it reads the physics state only, which the exposure does not change.
     EvaluationPlan(
         "blur",
         "blur",
         ("image_only", "overlay", "adapter"),
+        tasks=(PICK_PLACE,),
         paper=PaperTable(
             "Tab. 3: motion blur (exposure 100-1000 ms at 200 lux x 10 ms of light; trained without blur)",
             (100, 200, 300, 400, 500, 1000),

@@ -71,13 +71,18 @@ class StudyState:
         return digest({**inputs, "execution": plan.execution} if plan.execution else inputs)
 
     def preset(self, plan: study.EvaluationPlan):
-        """The evaluation's preset, cut to its ``variants`` and ``lux`` (ValueError naming a
-        label or level the preset lacks)."""
+        """The evaluation's preset, cut to its ``variants``, ``lux`` and ``tasks`` (ValueError
+        naming a label, level or task the preset lacks)."""
         from evla_sim.bench.sweeps.presets import get_preset
 
         preset = get_preset(plan.preset)
         if plan.lux:
             preset = preset.with_lux(plan.lux)
+        if plan.tasks:
+            missing = [t for t in plan.tasks if t not in preset.tasks]
+            if missing:
+                raise ValueError(f"preset {plan.preset!r} has no task {missing}; its tasks: {list(preset.tasks)}")
+            preset = dataclasses.replace(preset, tasks=tuple(t for t in preset.tasks if t in plan.tasks))
         if plan.variants:
             labels = {v.label: v for v in preset.variants}
             missing = [v for v in plan.variants if v not in labels]
