@@ -38,7 +38,7 @@ def run_expert(args: argparse.Namespace) -> int:
     """The scripted expert through the full env: ``run`` with one lux column per --lux value."""
     from evla_sim.bench.sweeps.presets import Condition, Preset
     from evla_sim.bench.sweeps.report import format_tables
-    from evla_sim.bench.sweeps.run_sweep import run_sweep
+    from evla_sim.bench.sweeps.run_sweep import Sweep
 
     preset = Preset(
         "expert", "scripted expert", tuple(Condition(f"{lx:g} lux", lx) for lx in args.lux), tasks=tuple(args.task)
@@ -46,12 +46,8 @@ def run_expert(args: argparse.Namespace) -> int:
     configs = None if args.seeds else _parse_configs(args.configs)
     out = Path(args.out or "evla-runs/expert")
     try:
-        result = run_sweep(
-            preset,
-            ["scripted_expert"],
+        result = Sweep(preset, ("scripted_expert",), configs=configs, random_spawns=args.seeds).run(
             out,
-            configs=configs,
-            random_spawns=args.seeds,
             executor="pool",
             workers=args.workers,
             resume=args.resume,

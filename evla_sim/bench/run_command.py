@@ -172,22 +172,16 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     """``evla-bench run``, its arguments checked (:func:`check_run_args`, called by
     :func:`evla_sim.bench.cli.main`)."""
     from evla_sim.bench.sweeps.report import format_tables
-    from evla_sim.bench.sweeps.run_sweep import run_sweep
+    from evla_sim.bench.sweeps.run_sweep import Sweep
 
     out = Path(args.out or f"evla-runs/{args.preset}")
     try:
         preset = _run_preset(args)
         configs = None if args.configs in (None, "all") else config_list(args.configs)
         env_kwargs = _run_env_kwargs(args)
-        result = run_sweep(
-            preset,
-            args.policy,
+        sweep = Sweep(preset, args.policy, args.task, configs, args.seeds, args.random, env_kwargs)
+        result = sweep.run(
             out,
-            tasks=args.task,
-            configs=configs,
-            seeds=args.seeds,
-            random_spawns=args.random,
-            env_kwargs=env_kwargs,
             executor=args.executor,
             workers=args.workers,
             address=args.address,

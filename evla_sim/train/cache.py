@@ -8,9 +8,9 @@ starve the model. This module reads only the columns it needs
 (LeRobot's ``decode_video_frames``), rebuilds the event input from the raw-event side files
 with :class:`~evla_sim.events.EventFrameBuilder` exactly as
 :mod:`evla_sim.policies.evla.rollout_policy` does in the env, and passes every frame through
-:func:`~evla_sim.policies.evla.processor_evla.observation_to_model_input` (the env path's
-function), stored back as uint8 (the function's float32 output is ``uint8 / 255``, so this is
-lossless).
+:func:`~evla_sim.policies.evla.processor_evla.observation_to_model_frames` (the uint8 stage
+of the env path's ``observation_to_model_input``), stored as uint8 and converted to float once,
+when a batch is loaded (the same ``uint8 / 255`` as in the env).
 
 Layout of a cache folder (``CACHE_ROOT/<key>/``, ``key`` = the first 16 hex digits of the
 manifest hash):
@@ -59,9 +59,9 @@ from evla_sim.data.integrity import DatasetError, dataset_problems
 from evla_sim.data.metadata import metadata_path
 from evla_sim.events.spec import EventFrameBuilder, EventFrameSpec
 from evla_sim.policies.evla.configuration_evla import DARK_IMAGE_KEY, EVENT_FRAME_KEY, OVERLAY_KEY, EvlaConfig
-from evla_sim.policies.evla.processor_evla import observation_to_model_input
+from evla_sim.policies.evla.processor_evla import observation_to_model_frames
 from evla_sim.robot import step_time_us
-from evla_sim.train.dark_frames import DarkFrames, dark_frame_settings, dark_frame_source, to_uint8
+from evla_sim.train.dark_frames import DarkFrames, channels_first, dark_frame_settings, dark_frame_source
 
 CACHE_FORMAT = 3
 """Bumped when the cache layout or its contents change (old caches are then rebuilt).
@@ -384,9 +384,9 @@ def _cache_dataset(ds, recording, table, store, config, images, action_all, pad_
                     obs["overlay"] = builder.overlay(aps[j], t_us)
                 if EVENT_FRAME_KEY in keys:
                     obs["event_frame"] = builder.frame(t_us)
-            model_input = observation_to_model_input(obs, config)
+            frames = observation_to_model_frames(obs, config)
             for k in keys:
-                images[k][row0 + row] = to_uint8(model_input[k])
+                images[k][row0 + row] = channels_first(frames[k])
             if dark is not None:
                 dark.write(row0 + row, obs, int(episode), dark_rng)
             bar.update(1)

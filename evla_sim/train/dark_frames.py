@@ -8,7 +8,7 @@ with :data:`DARK_FRAME_SEED`, the dataset's position and the episode index: a re
 same frames), from the episode's recorded lux (the journal ``meta/evla_sim/episodes.jsonl``;
 lux is per episode, not per frame) through the dataset's camera (``recording.json``'s
 ``sensor``: colour filter, APS settings, device seed), then passed through the same
-:func:`~evla_sim.policies.evla.processor_evla.observation_to_model_input` as the lit frame. The
+:func:`~evla_sim.policies.evla.processor_evla.observation_to_model_frames` as the lit frame. The
 cache never brightens: where the drawn lux is at or above the episode's, the dark frame is the
 lit frame itself. A dataset without a simulated sensor (a real recording) gets all-zero dark
 frames, the policy's fallback (manifest: each ``datasets`` entry's ``dark_frames``).
@@ -19,12 +19,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from evla_sim.data.commit import STATE_DIR
 from evla_sim.data.integrity import DatasetError
 from evla_sim.policies.evla.configuration_evla import IMAGE_KEY, EvlaConfig
-from evla_sim.policies.evla.processor_evla import observation_to_model_input
+from evla_sim.policies.evla.processor_evla import observation_to_model_frames
 from evla_sim.records import ResultsFile
 from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
 from evla_sim.sensors.relight import relight_aps_frame
@@ -42,9 +41,9 @@ def dark_frame_settings(config: EvlaConfig) -> dict | None:
     return {"lux": list(config.dark_dropout_lux), "seed": DARK_FRAME_SEED}
 
 
-def to_uint8(chw: torch.Tensor) -> np.ndarray:
-    """A model input (3, H, W) float32 ``uint8 / 255`` back to its uint8 values (lossless)."""
-    return chw.mul(255.0).round_().to(torch.uint8).numpy()
+def channels_first(frame: np.ndarray) -> np.ndarray:
+    """(H, W, 3) -> (3, H, W), the cache's (and the model's) layout."""
+    return frame.transpose(2, 0, 1)
 
 
 def dark_frame_source(root: Path, recording: dict) -> tuple[Davis346Config | None, dict[int, float], str | None]:
@@ -114,7 +113,7 @@ class DarkFrames:
         if lux < source:  # the cache never brightens: at or above the episode's lux the frame stays
             image = relight_aps_frame(np.ascontiguousarray(image), source, lux, rng, self.camera)
         self.drawn_lux.append(min(lux, source))
-        self.out[row] = to_uint8(observation_to_model_input({**obs, "image": image}, self.config)[IMAGE_KEY])
+        self.out[row] = channels_first(observation_to_model_frames({**obs, "image": image}, self.config)[IMAGE_KEY])
 
     def describe(self) -> dict:
         """The manifest entry: how this dataset's dark frames were made."""

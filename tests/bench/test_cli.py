@@ -156,7 +156,7 @@ def _no_sweep(*args, **kwargs):
 def refused(capsys, monkeypatch, tmp_path, *args) -> str:
     """``evla-bench run ARGS`` (the smoke preset) refused before any work: exit status 2, the
     argparse-style error line (returned), no sweep started, nothing written to --out."""
-    monkeypatch.setattr("evla_sim.bench.sweeps.run_sweep.run_sweep", _no_sweep)
+    monkeypatch.setattr("evla_sim.bench.sweeps.run_sweep.Sweep.run", _no_sweep)
     out = tmp_path / "never"
     with pytest.raises(SystemExit) as stop:
         main(["run", "--preset", "smoke", "--no-progress", "--out", str(out), *args])
@@ -273,7 +273,7 @@ def test_run_refuses_a_learned_recipe_without_checkpoint_unless_it_asks_for_rand
 
     path = write_recipe(tmp_path, "random", **learned, options={"fusion": "adapter", "random_weights": True, **tiny})
     sentinel = "checks passed: the sweep starts"
-    monkeypatch.setattr("evla_sim.bench.sweeps.run_sweep.run_sweep", lambda *a, **k: pytest.fail(sentinel))
+    monkeypatch.setattr("evla_sim.bench.sweeps.run_sweep.Sweep.run", lambda *a, **k: pytest.fail(sentinel))
     with pytest.raises(pytest.fail.Exception, match=sentinel):
         main(["run", "--preset", "smoke", "--policy", path, "--width", "86", "--height", "64", "--no-progress"])
 

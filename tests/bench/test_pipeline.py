@@ -206,7 +206,7 @@ def test_an_interrupted_sweep_keeps_its_time_in_the_partial_stamp(tmp_path, monk
         time.sleep(0.2)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(run_sweep, "run_sweep", interrupted)
+    monkeypatch.setattr(run_sweep.Sweep, "run", interrupted)
     plan = study.EvaluationPlan("lowlight", "smoke", ("scripted_expert",), seeds=(0,), lux=(200.0,), configs=(0,))
     pipeline = Pipeline(tmp_path, study.Study((), (), (plan,)), progress=False)
     folder = tmp_path / "benchmarks" / "results" / "lowlight"

@@ -44,7 +44,9 @@ def test_exposure_levels_are_compared_mildest_first():
         out["job"]["condition"].update(label=f"{ms:g} ms", exposure_s=ms / 1000.0)
         return out
 
-    records = [blurred("adapter", ms, 1.0) for ms in (1000, 100)] + [blurred("image_only", ms, 0.0) for ms in (100, 1000)]
+    records = [blurred("adapter", ms, 1.0) for ms in (1000, 100)] + [
+        blurred("image_only", ms, 0.0) for ms in (100, 1000)
+    ]
     rows = paired_comparison({"records": records}, "adapter", "image_only", unit="ms")
     assert [(r["level"], r["unit"]) for r in rows] == [(100.0, "ms"), (1000.0, "ms")]
     assert "| 100 ms |" in to_markdown({"blur": rows})

@@ -7,7 +7,7 @@ import os
 import pytest
 
 from evla_sim.bench.sweeps.presets import Condition, Preset, get_preset
-from evla_sim.bench.sweeps.run_sweep import run_sweep
+from evla_sim.bench.sweeps.run_sweep import Sweep, run_sweep
 from evla_sim.bench.sweeps.sweep import execute, execution_order, plan_jobs, run_job
 from evla_sim.records import ResultsFile
 
@@ -135,6 +135,26 @@ def test_a_killed_run_resumes_without_losing_or_double_counting(tmp_path):
     summary = json.loads((out / "results.json").read_text())
     assert summary["context"]["git_commit"] and summary["policies"]["scripted_expert"]["sha256"]
     assert summary["records"][0]["env_kwargs"] == {**SMALL, "lux": 200.0, "exposure_s": 0.010}
+
+
+def test_one_sweep_object_runs_resumes_and_reports_an_unfinished_run(tmp_path):
+    """The Sweep that ran a folder is the one that reports what it holds so far: the report of
+    a run cut after one episode says partial, 1 of 2, with that episode's record unchanged."""
+    sweep = Sweep(TINY, ["scripted_expert"], configs=[0], env_kwargs=SMALL)
+    assert sweep.policies == ("scripted_expert",) and sweep.configs == (0,)
+    assert [j.key for j in sweep.jobs()] == [j.key for j in tiny_jobs()]
+    out = tmp_path / "run"
+    full = sweep.run(out, executor="inprocess", progress=False)
+    first = (out / "results.jsonl").read_text().splitlines()[0]
+    (out / "results.jsonl").write_text(first + "\n")
+    partial = sweep.report(out)
+    assert partial["partial"] and (partial["episodes"], partial["episodes_planned"]) == (1, 2)
+    assert partial["records"] == [r for r in full["records"] if r["key"] == json.loads(first)["key"]]
+    assert (out / "table.txt").read_text().startswith("partial: 1 of 2 planned episodes")
+    with pytest.raises(ValueError, match="holds 1 job"):  # another sweep's folder
+        Sweep(TINY, ["scripted_expert"], configs=[1], env_kwargs=SMALL).report(out)
+    with pytest.raises(ValueError, match="no episode of this sweep has run"):
+        sweep.report(tmp_path / "empty")
 
 
 def test_an_existing_run_needs_resume_and_the_same_plan(tmp_path):

@@ -32,6 +32,7 @@ from evla_sim.policies.evla.enhance import clahe, gamma_correct, multiscale_reti
 from evla_sim.policies.evla.processor_evla import (
     load_evla_checkpoint,
     make_evla_pre_post_processors,
+    observation_to_model_frames,
     observation_to_model_input,
     save_evla_checkpoint,
 )
@@ -332,6 +333,21 @@ def test_the_enhancements_brighten_a_dark_frame():
     obs = observation()
     obs["image"] = np.full((64, 86, 3), 64, np.uint8)
     assert torch.allclose(observation_to_model_input(obs, config)[IMAGE_KEY], torch.tensor(128 / 255), atol=1 / 255)
+
+
+def test_the_uint8_stage_is_the_model_input_before_its_one_float_conversion():
+    """The training cache stores observation_to_model_frames; the float the model reads from it
+    (uint8 / 255, channels first) is exactly the env path's observation_to_model_input."""
+    obs = observation()
+    obs["image"] = np.random.default_rng(1).integers(0, 256, (64, 86, 3), dtype=np.uint8)
+    for fusion in FUSIONS:
+        config = tiny(fusion, enhance="gamma") if fusion == "image" else tiny(fusion)
+        frames, model_input = observation_to_model_frames(obs, config), observation_to_model_input(obs, config)
+        assert set(frames) == set(config.image_keys) == set(model_input) - {STATE_KEY}
+        for key, frame in frames.items():
+            assert frame.dtype == np.uint8 and frame.shape == (24, 32, 3)
+            cached = torch.from_numpy(np.ascontiguousarray(frame.transpose(2, 0, 1))).float() / 255.0
+            assert torch.equal(cached, model_input[key])
 
 
 def test_the_parent_package_does_not_load_the_family():

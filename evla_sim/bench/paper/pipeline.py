@@ -51,7 +51,6 @@ from evla_sim.bench.paper.stamps import (
     locked,
     move_stale,
     read_stamp,
-    sweep_arguments,
     write_recipe,
     write_stamp,
 )
@@ -163,8 +162,6 @@ class Pipeline(StudyState):
     def evaluate(self, names: list[str] | None = None, workers: int | None = None) -> list[str]:
         """Run (or finish) the sweeps ``names`` (default: all) that are not done; every policy
         they score must be trained. Returns the names evaluated."""
-        from evla_sim.bench.sweeps.run_sweep import run_sweep
-
         plans = [self.study.evaluation(n) for n in names] if names else list(self.study.evaluations)
         ran = []
         for plan in plans:
@@ -202,11 +199,8 @@ class Pipeline(StudyState):
             )
             start = time.perf_counter()
             try:
-                result = run_sweep(
-                    self.preset(plan),
-                    list(plan.policies),
+                result = self.sweep(plan).run(
                     folder,
-                    **sweep_arguments(plan),
                     executor="pool",
                     workers=workers,
                     resume=status == "partial" or kept > 0,
@@ -235,13 +229,12 @@ class Pipeline(StudyState):
         after writing the report of each unfinished sweep's episodes so far (its results.json
         then says ``"partial": true``, and the comparison marks the table partial)."""
         from evla_sim.bench.paper import paper_comparison, significance
-        from evla_sim.bench.sweeps.run_sweep import report_so_far
 
         written = []
         for plan in self.study.evaluations:
             folder = self.layout.results(plan.name)
             if self.evaluation_status(plan) == "partial" and (folder / "results.jsonl").is_file():
-                report_so_far(self.preset(plan), list(plan.policies), folder, **sweep_arguments(plan))
+                self.sweep(plan).report(folder)
                 written.append(folder / "results.json")
         results = self.layout.root / "benchmarks" / "results"
         return written + paper_comparison.write(results) + significance.write(results)

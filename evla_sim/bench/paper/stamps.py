@@ -161,16 +161,6 @@ def last_step(loss_csv: Path) -> int:
         return 0
 
 
-def sweep_arguments(plan: study.EvaluationPlan) -> dict:
-    """The evaluation's configurations, seeds and episode cut, as keyword arguments of
-    :func:`~evla_sim.bench.sweeps.run_sweep.run_sweep` and :func:`~evla_sim.bench.sweeps.run_sweep.report_so_far`."""
-    return {
-        "configs": None if plan.configs is None else list(plan.configs),
-        "seeds": plan.seeds,
-        "env_kwargs": {"max_episode_steps": plan.max_episode_steps},
-    }
-
-
 def write_recipe(layout: Layout, plan: study.PolicyPlan) -> Path:
     """``policies/<name>.json``: the recipe of an exported policy, reading the event frame the
     checkpoint was trained on, with the plan's ``execution`` as its options."""

@@ -22,7 +22,6 @@ from evla_sim.bench.paper.stamps import (
     last_step,
     read_stamp,
     status_of,
-    sweep_arguments,
 )
 
 
@@ -139,8 +138,20 @@ class StudyState:
     def _row(stage: str, name: str, status: str, progress: str, stamp: dict) -> dict:
         return {"stage": stage, "name": name, "status": status, "progress": progress, "seconds": stamp.get("seconds")}
 
+    def sweep(self, plan: study.EvaluationPlan):
+        """The evaluation's :class:`~evla_sim.bench.sweeps.run_sweep.Sweep`: its preset (cut as
+        :meth:`preset` says) and policies at its configurations and seeds, each episode cut at
+        its ``max_episode_steps``."""
+        from evla_sim.bench.sweeps.run_sweep import Sweep
+
+        return Sweep(
+            self.preset(plan),
+            plan.policies,
+            configs=plan.configs,
+            seeds=plan.seeds,
+            env_kwargs={"max_episode_steps": plan.max_episode_steps},
+        )
+
     def _jobs(self, plan: study.EvaluationPlan) -> list:
         """The sweep's episodes, as ``evla-bench run`` plans them."""
-        from evla_sim.bench.sweeps.sweep import plan_jobs
-
-        return plan_jobs(self.preset(plan), list(plan.policies), **sweep_arguments(plan))
+        return self.sweep(plan).jobs()

@@ -35,21 +35,16 @@ def run(
     """Run (or, with ``resume``, finish) the main job into ``out``; returns the sweep's summary
     (what ``results.json`` holds). ``lux`` must be levels of the ``lowlight`` preset (75, 40, 35,
     30, 25, 20); a ValueError names any other."""
-    from evla_sim.bench.sweeps.run_sweep import run_sweep
+    from evla_sim.bench.sweeps.run_sweep import Sweep
 
-    preset = get_preset("lowlight").with_lux(lux)
-    return run_sweep(
-        preset,
-        list(POLICIES),
-        Path(out),
+    sweep = Sweep(
+        get_preset("lowlight").with_lux(lux),
+        tuple(POLICIES),
         configs=configs,
         seeds=seeds,
         env_kwargs={"max_episode_steps": max_episode_steps},
-        executor="pool",
-        workers=workers,
-        resume=resume,
-        progress=progress,
     )
+    return sweep.run(Path(out), executor="pool", workers=workers, resume=resume, progress=progress)
 
 
 def paper_table(result: dict, out: Path) -> str:

@@ -5,8 +5,10 @@ Two stages, as in LeRobot 0.6.1's policies (``lerobot/policies/act/processor_act
 1. :func:`observation_to_model_input`: one env observation (the dict of
    :func:`evla_sim.rollout.policy_input`, or the same fields read from a dataset frame) ->
    the model's unbatched tensors: frames resized to the configured size (OpenCV ``INTER_AREA``),
-   the APS frame enhanced (:mod:`.enhance`), uint8 -> float32 in [0, 1], channels first; state
-   float32. The one function used both to build training inputs and in the env.
+   the APS frame enhanced (:mod:`.enhance`) (:func:`observation_to_model_frames`, still uint8),
+   then uint8 -> float32 in [0, 1], channels first; state float32. The one function used both to
+   build training inputs and in the env; the training cache stores its uint8 stage and converts
+   to float once, when it loads a batch.
 2. :func:`make_evla_pre_post_processors`: LeRobot's processor pipelines (add batch dim ->
    device -> normalise state/action with the dataset's mean/std; unnormalise -> CPU), saved
    next to the weights as ``policy_preprocessor.json`` / ``policy_postprocessor.json`` plus
@@ -44,6 +46,23 @@ def resize_frame(frame: np.ndarray, height: int, width: int) -> np.ndarray:
     return cv2.resize(np.ascontiguousarray(frame), (width, height), interpolation=cv2.INTER_AREA)
 
 
+def observation_to_model_frames(obs: Mapping[str, Any], config: EvlaConfig) -> dict[str, np.ndarray]:
+    """The model's image inputs for one step before the float conversion: ``{key:
+    (image_height, image_width, 3) uint8}`` for each of ``config.image_keys``, each frame
+    resized and the APS frame enhanced (module docstring, stage 1). ``obs`` as for
+    :func:`observation_to_model_input`; ValueError naming a missing field or a wrong shape or
+    dtype."""
+    if not isinstance(obs, Mapping):
+        raise ValueError(f"the observation must be a dict; got {type(obs).__name__}")
+    image_shape = observation_frame(obs, "image").shape if "image" in obs or IMAGE_KEY in config.image_keys else None
+    out: dict[str, np.ndarray] = {}
+    for key in config.image_keys:
+        frame = observation_frame(obs, OBSERVATION_FIELD[key], image_shape)
+        frame = resize_frame(frame, config.image_height, config.image_width)
+        out[key] = enhance(frame, config) if key == IMAGE_KEY else frame
+    return out
+
+
 def observation_to_model_input(obs: Mapping[str, Any], config: EvlaConfig) -> dict[str, torch.Tensor]:
     """The model's unbatched input for one step (module docstring, stage 1).
 
@@ -55,21 +74,13 @@ def observation_to_model_input(obs: Mapping[str, Any], config: EvlaConfig) -> di
 
     Returns:
         ``{key: (3, image_height, image_width) float32 in [0, 1]}`` for each of
-        ``config.image_keys`` and ``observation.state``: (6,) float32 (not yet normalised).
+        ``config.image_keys`` (:func:`observation_to_model_frames` as float) and
+        ``observation.state``: (6,) float32 (not yet normalised).
 
     Raises:
         ValueError: naming a missing field or a wrong shape or dtype.
     """
-    if not isinstance(obs, Mapping):
-        raise ValueError(f"the observation must be a dict; got {type(obs).__name__}")
-    image_shape = observation_frame(obs, "image").shape if "image" in obs or IMAGE_KEY in config.image_keys else None
-    out: dict[str, torch.Tensor] = {}
-    for key in config.image_keys:
-        frame = observation_frame(obs, OBSERVATION_FIELD[key], image_shape)
-        frame = resize_frame(frame, config.image_height, config.image_width)
-        if key == IMAGE_KEY:
-            frame = enhance(frame, config)
-        out[key] = to_tensor(frame)
+    out: dict[str, torch.Tensor] = {k: to_tensor(f) for k, f in observation_to_model_frames(obs, config).items()}
     out[STATE_KEY] = observation_state(obs)
     return out
 
