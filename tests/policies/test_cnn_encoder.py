@@ -64,8 +64,9 @@ def test_spatial_softmax_finds_a_peak():
     assert torch.allclose(xy, torch.tensor([[1.0, -1.0], [-1.0, 1.0]]), atol=1e-4)
 
 
-def test_the_cnn_adapter_equals_the_cnn_image_encoder_at_initialisation():
-    image_only, adapter = make(tiny("image"), seed=1), make(tiny("adapter"), seed=2)
+@pytest.mark.parametrize("cnn_fuse", ["linear", "mlp"])
+def test_the_cnn_adapter_equals_the_cnn_image_encoder_at_initialisation(cnn_fuse):
+    image_only, adapter = make(tiny("image"), seed=1), make(tiny("adapter", cnn_fuse=cnn_fuse), seed=2)
     missing, unexpected = adapter.model.encoder.load_state_dict(image_only.model.encoder.state_dict(), strict=False)
     assert not unexpected and missing and all(k.startswith(("event_stages.", "fuse.")) for k in missing)
     batch = batch_for(adapter.config)
@@ -77,8 +78,9 @@ def test_the_cnn_adapter_equals_the_cnn_image_encoder_at_initialisation():
     assert torch.equal(got, expected) and torch.equal(other, expected)
 
 
-def test_after_training_the_cnn_adapter_reads_the_events():
-    policy = make(tiny("adapter"))
+@pytest.mark.parametrize("cnn_fuse", ["linear", "mlp"])
+def test_after_training_the_cnn_adapter_reads_the_events(cnn_fuse):
+    policy = make(tiny("adapter", cnn_fuse=cnn_fuse))
     policy.train()
     batch = batch_for(policy.config)
     opt = torch.optim.AdamW(policy.get_optim_params(), lr=5e-3)
@@ -159,3 +161,17 @@ def test_the_study_size_stays_within_the_parameter_budget():
 def test_a_bad_cnn_config_names_the_value(changes, message):
     with pytest.raises(ValueError, match=message):
         EvlaConfig(**{**TINY, **changes})
+
+
+def test_the_mlp_fusion_is_the_papers_concat_mlp_and_a_bad_form_is_named():
+    """Fuse_k = Conv1x1(2C -> 2C), GELU, Conv1x1(2C -> C), the last zero: a nonlinear function of
+    the concatenated image and event features (the paper's MLP(Concat)); the linear form is one
+    1x1 convolution, as the checkpoints trained before it hold."""
+    mlp = make(tiny("adapter", cnn_fuse="mlp")).model.encoder.fuse[1]
+    assert [type(m).__name__ for m in mlp] == ["Conv2d", "GELU", "Conv2d"]
+    assert (mlp[0].in_channels, mlp[0].out_channels, mlp[2].out_channels) == (32, 32, 16)
+    assert not mlp[2].weight.any() and mlp[0].weight.any()
+    linear = make(tiny("adapter")).model.encoder.fuse[1]
+    assert isinstance(linear, torch.nn.Conv2d) and (linear.in_channels, linear.out_channels) == (32, 16)
+    with pytest.raises(ValueError, match=r"cnn_fuse must be one of \('linear', 'mlp'\); got 'gated'"):
+        tiny("adapter", cnn_fuse="gated")

@@ -20,16 +20,23 @@ The event adapter (``fusion="adapter"``), the paper's Eq. 6 in CNN form: the eve
 through the image encoder's own stem (shared weights, E^(0) = P(E), F^(0) = P(I)) and then an
 event branch with its own stages G_k of the same widths. After image stage k::
 
-    E^(k) = G_k(E^(k-1)),   F <- F + Conv1x1_k(Concat(F, E^(k)))   (per pixel, along channels)
+    E^(k) = G_k(E^(k-1)),   F <- F + Fuse_k(Concat(F, E^(k)))   (per pixel, along channels)
 
-with each ``Conv1x1_k`` zero-initialised, so at initialisation the fused encoder is exactly the
-image encoder (the paper's "pretrained-compatible" fusion).
+``Fuse_k`` (``config.cnn_fuse``): ``"mlp"``, the paper's Fuse = MLP(Concat(.)) (its Eq. 6 and
+Sec. S2: channel concatenation, then an MLP whose hidden width is the concatenation's, 1536 for
+768 + 768) as two 1x1 convolutions with a GELU between, hidden width 2 C_k; or ``"linear"``, one
+1x1 convolution (the first CNN adapters). A linear fusion adds the same event term whatever the
+image shows; the MLP's nonlinearity lets the image features gate it. The last convolution of
+each ``Fuse_k`` is zero-initialised, so at initialisation the fused encoder is exactly the image
+encoder (the paper's "pretrained-compatible" fusion).
 """
 
 from __future__ import annotations
 
 import torch
 from torch import Tensor, nn
+
+from evla_sim.policies.evla.config_checks import CNN_FUSES
 
 GROUPS = 8
 """GroupNorm groups (channels must be a multiple)."""
@@ -74,6 +81,19 @@ def make_stages(stem_channels: int, channels: list[int], blocks: int) -> nn.Modu
     return stages
 
 
+def make_fuse(channels: int, kind: str) -> nn.Module:
+    """``Fuse_k`` for a stage of ``channels`` (module docstring): (B, 2C, H, W) -> (B, C, H, W),
+    its last convolution zero-initialised."""
+    if kind not in CNN_FUSES:
+        raise ValueError(f"cnn_fuse must be one of {CNN_FUSES}; got {kind!r}")
+    last = nn.Conv2d(2 * channels, channels, 1)
+    nn.init.zeros_(last.weight)
+    nn.init.zeros_(last.bias)
+    if kind == "linear":
+        return last
+    return nn.Sequential(nn.Conv2d(2 * channels, 2 * channels, 1), nn.GELU(), last)
+
+
 class SpatialSoftmax(nn.Module):
     """(B, C, H, W) -> (B, 2C): per channel, the softmax-weighted mean of the pixel coordinates
     (x, y), each in [-1, 1] from the left/top pixel centre to the right/bottom one."""
@@ -96,7 +116,7 @@ class CnnEncoder(nn.Module):
 
     Args:
         config: an :class:`~evla_sim.policies.evla.EvlaConfig` (``cnn_channels``, ``cnn_blocks``,
-            ``pooling``, ``token_dim``, ``image_height``, ``image_width``, ``fusion``).
+            ``cnn_fuse``, ``pooling``, ``token_dim``, ``image_height``, ``image_width``).
         adapter: build the event branch (``fusion="adapter"``).
     """
 
@@ -121,10 +141,7 @@ class CnnEncoder(nn.Module):
         self.adapter = adapter
         if adapter:
             self.event_stages = make_stages(stem, channels, config.cnn_blocks)
-            self.fuse = nn.ModuleList(nn.Conv2d(2 * c, c, 1) for c in channels)
-            for conv in self.fuse:
-                nn.init.zeros_(conv.weight)
-                nn.init.zeros_(conv.bias)
+            self.fuse = nn.ModuleList(make_fuse(c, config.cnn_fuse) for c in channels)
 
     def forward(self, image: Tensor, events: Tensor | None = None) -> Tensor:
         f = self.stem(image)
@@ -142,7 +159,7 @@ class CnnEncoder(nn.Module):
 
     def adapter_named_parameters(self):
         """(name, parameter) of the adapter's own modules, the event branch and the fusion
-        convolutions (the only ones that train in the adapter's ``"events"`` stage); none
+        modules (the only ones that train in the adapter's ``"events"`` stage); none
         without the adapter."""
         if self.adapter:
             yield from self.event_stages.named_parameters(prefix="event_stages")

@@ -16,6 +16,7 @@ from evla_sim.policies.inputs import FUSIONS
 PATCH_EMBEDS = ("conv_stem", "linear")
 POOLINGS = ("flatten", "mean", "spatial_softmax")
 ENCODERS = ("vit", "cnn")
+CNN_FUSES = ("linear", "mlp")
 ENHANCEMENTS = (None, "gamma", "clahe", "retinex")
 TRAIN_STAGES = ("joint", "events")
 
@@ -118,6 +119,8 @@ def check_encoder(config) -> None:
     config.cnn_channels = [int(v) for v in channels]
     if not _is_int(config.cnn_blocks) or config.cnn_blocks <= 0:
         raise ValueError(f"EvlaConfig.cnn_blocks must be a positive integer; got {config.cnn_blocks!r}")
+    if config.cnn_fuse not in CNN_FUSES:
+        raise ValueError(f"EvlaConfig.cnn_fuse must be one of {CNN_FUSES}; got {config.cnn_fuse!r}")
     stride = 2 ** len(config.cnn_channels)
     for name in ("image_height", "image_width"):
         if getattr(config, name) % stride:

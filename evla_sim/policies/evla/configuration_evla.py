@@ -79,6 +79,10 @@ class EvlaConfig(PreTrainedConfig):
             but the last halves the resolution, so image height and width must be multiples of
             2 ** len(cnn_channels). Widths must be multiples of 8 (GroupNorm's groups).
         cnn_blocks: CNN only: residual blocks per stage.
+        cnn_fuse: CNN adapter only: the form of each stage's fusion, ``"mlp"`` (the paper's
+            Fuse = MLP(Concat), two 1x1 convolutions with a GELU) or ``"linear"`` (one 1x1
+            convolution, the default, which the first CNN adapter checkpoints were trained with
+            and whose configs do not name it); :mod:`~evla_sim.policies.evla.cnn_encoder`.
 
     ViT encoder (no class token):
         vit_dim, vit_depth, vit_heads, patch_size, mlp_ratio: the default 128/4/4/16/4 (0.91 M
@@ -164,6 +168,7 @@ class EvlaConfig(PreTrainedConfig):
     encoder: str = "vit"
     cnn_channels: list[int] = field(default_factory=lambda: [16, 32, 64, 128])
     cnn_blocks: int = 1
+    cnn_fuse: str = "linear"
 
     vit_dim: int = 128
     vit_depth: int = 4
