@@ -175,3 +175,16 @@ def test_the_mlp_fusion_is_the_papers_concat_mlp_and_a_bad_form_is_named():
     assert isinstance(linear, torch.nn.Conv2d) and (linear.in_channels, linear.out_channels) == (32, 16)
     with pytest.raises(ValueError, match=r"cnn_fuse must be one of \('linear', 'mlp'\); got 'gated'"):
         tiny("adapter", cnn_fuse="gated")
+
+
+def test_the_joint_frozen_image_stage_trains_all_but_the_image_encoder():
+    """The paper's Joint stage keeps its VLM frozen: here the stem (shared with the event
+    branch) and the image stages stay, the adapter, the readout and the action head train."""
+    policy = make(tiny("adapter", train_stage="joint_frozen_image", cnn_fuse="mlp"))
+    encoder = policy.model.encoder
+    trainable = {id(p) for p in policy.get_optim_params()}
+    frozen = {id(p) for p in (*encoder.stem.parameters(), *encoder.stages.parameters())}
+    assert frozen and trainable == {id(p) for p in policy.parameters()} - frozen
+    assert {id(p) for p in (*encoder.readout.parameters(), *policy.model.head.parameters())} <= trainable
+    with pytest.raises(ValueError, match="train_stage='joint_frozen_image' applies to fusion='adapter' only"):
+        tiny("image", train_stage="joint_frozen_image")

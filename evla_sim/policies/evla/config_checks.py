@@ -18,7 +18,7 @@ POOLINGS = ("flatten", "mean", "spatial_softmax")
 ENCODERS = ("vit", "cnn")
 CNN_FUSES = ("linear", "mlp")
 ENHANCEMENTS = (None, "gamma", "clahe", "retinex")
-TRAIN_STAGES = ("joint", "events")
+TRAIN_STAGES = ("joint", "events", "joint_frozen_image")
 
 
 def _is_int(value) -> bool:

@@ -125,11 +125,14 @@ class EvlaConfig(PreTrainedConfig):
             frame at a lux drawn uniformly from this range
             (:func:`evla_sim.sensors.relight.relight_aps_frame`); the default 2-25 lux is the
             paper's dark range, where the APS frame is mostly black-clipped.
-        train_stage: adapter only: ``"joint"`` (everything trains) or ``"events"`` (the paper's
+        train_stage: adapter only: ``"joint"`` (everything trains), ``"events"`` (the paper's
             Event stage: only the adapter's own modules train, the event branch and the fusion;
             the image encoder, its readout and the action head stay as they are, which is
             useful only from a warm start, ``evla-train --init-from`` a trained image-only
-            policy: :mod:`evla_sim.train.warm_start`).
+            policy: :mod:`evla_sim.train.warm_start`) or ``"joint_frozen_image"`` (the paper's
+            Joint stage, whose VLM stays frozen: the adapter, the encoder's readout and the
+            action head train; the image encoder's stem and stages, which the event branch
+            shares at the stem, stay as they are).
 
     Augmentation and enhancement (the paper's image baselines, Tab. 1):
         random_shift_px: while training, every image input of a sample is shifted by the same

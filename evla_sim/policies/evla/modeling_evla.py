@@ -142,12 +142,24 @@ class EvlaPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.model = EvlaModel(config)
-        if config.train_stage == "events":  # the paper's Event stage: only the adapter's own modules train
-            adapter = {id(p) for _, p in self.model.encoder.adapter_named_parameters()}
+        if config.train_stage != "joint":
+            trainable = self._stage_parameters(config.train_stage)
             for p in self.parameters():
-                p.requires_grad_(id(p) in adapter)
+                p.requires_grad_(id(p) in trainable)
         self._generator = torch.Generator().manual_seed(config.seed)
         self.reset()
+
+    def _stage_parameters(self, stage: str) -> set[int]:
+        """ids of the parameters that train in the adapter's ``stage`` ("events": the event
+        branch and the fusion; "joint_frozen_image": all but the image encoder's own, so the
+        readout and the action head too; see ``EvlaConfig.train_stage``)."""
+        encoder = self.model.encoder
+        adapter = {id(p) for _, p in encoder.adapter_named_parameters()}
+        if stage == "events":
+            return adapter
+        readout = {id(p) for p in encoder.readout.parameters()} if encoder.readout is not None else set()
+        image_encoder = {id(p) for p in encoder.parameters()} - adapter - readout
+        return {id(p) for p in self.parameters()} - image_encoder
 
     # --- LeRobot API ---------------------------------------------------------------------------
     def get_optim_params(self) -> list[nn.Parameter]:
