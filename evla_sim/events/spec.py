@@ -27,18 +27,19 @@ import numpy as np
 from evla_sim.events.overlay import OFF_COLOR, ON_COLOR, overlay
 from evla_sim.events.representations import REPRESENTATIONS, representation_frame, to_uint8
 from evla_sim.events.windows import WINDOW_KINDS, EventBuffer, EventWindow, window_from_spec
+from evla_sim.values import is_integer
 
 DEMOSAIC_REPRESENTATIONS = ("count", "polarity_sum")
 """Representations that are single-plane images and can go through the RGGB demosaic; the
 time surface and voxel grid use their three channels for polarity or time bins instead."""
 
 
-def _is_int(value) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
 def _colour(name: str, value) -> tuple[int, int, int]:
-    if not isinstance(value, (tuple, list)) or len(value) != 3 or not all(_is_int(c) and 0 <= c <= 255 for c in value):
+    if (
+        not isinstance(value, (tuple, list))
+        or len(value) != 3
+        or not all(is_integer(c) and 0 <= c <= 255 for c in value)
+    ):
         raise ValueError(f"{name} must be three integers in 0..255 (RGB); got {value!r}")
     return tuple(int(c) for c in value)
 
@@ -74,7 +75,7 @@ class EventFrameSpec:
     def __post_init__(self):
         if self.window not in WINDOW_KINDS:
             raise ValueError(f"event window must be one of {WINDOW_KINDS}; got {self.window!r}")
-        if not _is_int(self.window_size) or self.window_size <= 0:
+        if not is_integer(self.window_size) or self.window_size <= 0:
             unit = "microseconds" if self.window == "fixed_duration" else "events"
             raise ValueError(f"window_size must be a positive integer ({unit}); got {self.window_size!r}")
         if self.representation not in REPRESENTATIONS:

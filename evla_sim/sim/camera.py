@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 
 from evla_sim.sim.scene import RADIANCE_PER_DN
+from evla_sim.values import is_finite_real, is_integer
 
 
 @dataclass(frozen=True)
@@ -44,7 +45,7 @@ class RenderSchedule:
 
     def __post_init__(self):
         lo, hi = self.min_renders_per_step, self.max_renders_per_step
-        if not (_is_int(lo) and _is_int(hi) and 1 <= lo <= hi):
+        if not (is_integer(lo) and is_integer(hi) and 1 <= lo <= hi):
             raise ValueError(f"renders per step must be integers with 1 <= min <= max; got min={lo!r}, max={hi!r}")
         if not (_is_positive_number(self.px_per_render) and _is_positive_number(self.depth_ref_m)):
             raise ValueError(
@@ -57,12 +58,8 @@ class RenderSchedule:
         return int(min(max(n, self.min_renders_per_step), self.max_renders_per_step))
 
 
-def _is_int(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def _is_positive_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+    return is_finite_real(value) and value > 0
 
 
 def rotation_angle_rad(r0: np.ndarray, r1: np.ndarray) -> float:

@@ -8,10 +8,10 @@ here too.
 from __future__ import annotations
 
 import itertools
-import math
 
 from evla_sim.events.spec import EventFrameSpec
 from evla_sim.policies.inputs import FUSIONS
+from evla_sim.values import is_finite_real, is_integer
 
 PATCH_EMBEDS = ("conv_stem", "linear")
 POOLINGS = ("flatten", "mean", "spatial_softmax")
@@ -19,14 +19,6 @@ ENCODERS = ("vit", "cnn")
 CNN_FUSES = ("linear", "mlp")
 ENHANCEMENTS = (None, "gamma", "clahe", "retinex")
 TRAIN_STAGES = ("joint", "events", "joint_frozen_image")
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def evenly_spaced_depths(depth: int, count: int) -> list[int]:
@@ -43,9 +35,9 @@ def check_ints(config) -> None:
     )  # fmt: skip
     for name in positive:
         value = getattr(config, name)
-        if not _is_int(value) or value <= 0:
+        if not is_integer(value) or value <= 0:
             raise ValueError(f"EvlaConfig.{name} must be a positive integer; got {value!r}")
-    if not _is_int(config.seed):
+    if not is_integer(config.seed):
         raise ValueError(f"EvlaConfig.seed must be an integer; got {config.seed!r}")
     if config.n_obs_steps != 1:
         raise ValueError(f"EvlaConfig.n_obs_steps must be 1 (one observation per chunk); got {config.n_obs_steps!r}")
@@ -55,7 +47,7 @@ def check_ints(config) -> None:
         )
     coeff = config.temporal_ensemble_coeff
     if coeff is not None:
-        if not _is_number(coeff):
+        if not is_finite_real(coeff):
             raise ValueError(f"EvlaConfig.temporal_ensemble_coeff must be None or a finite number; got {coeff!r}")
         if config.n_action_steps != 1:
             raise ValueError(
@@ -75,12 +67,12 @@ def check_ints(config) -> None:
     check_encoder(config)
     for name in ("mlp_ratio", "adapter_mlp_ratio", "optimizer_lr", "clahe_clip_limit", "enhance_gamma"):
         value = getattr(config, name)
-        if not _is_number(value) or value <= 0:
+        if not is_finite_real(value) or value <= 0:
             raise ValueError(f"EvlaConfig.{name} must be a positive number; got {value!r}")
-    if not _is_number(config.optimizer_weight_decay) or config.optimizer_weight_decay < 0:
+    if not is_finite_real(config.optimizer_weight_decay) or config.optimizer_weight_decay < 0:
         raise ValueError(f"EvlaConfig.optimizer_weight_decay must be >= 0; got {config.optimizer_weight_decay!r}")
     if config.fusion_hidden_dim is not None and (
-        not _is_int(config.fusion_hidden_dim) or config.fusion_hidden_dim <= 0
+        not is_integer(config.fusion_hidden_dim) or config.fusion_hidden_dim <= 0
     ):
         raise ValueError(
             f"EvlaConfig.fusion_hidden_dim must be None or a positive integer; got {config.fusion_hidden_dim!r}"
@@ -111,13 +103,13 @@ def check_encoder(config) -> None:
     if (
         not isinstance(channels, (list, tuple))
         or not channels
-        or not all(_is_int(v) and v > 0 and v % 8 == 0 for v in channels)
+        or not all(is_integer(v) and v > 0 and v % 8 == 0 for v in channels)
     ):
         raise ValueError(
             f"EvlaConfig.cnn_channels must be a non-empty list of positive multiples of 8; got {channels!r}"
         )
     config.cnn_channels = [int(v) for v in channels]
-    if not _is_int(config.cnn_blocks) or config.cnn_blocks <= 0:
+    if not is_integer(config.cnn_blocks) or config.cnn_blocks <= 0:
         raise ValueError(f"EvlaConfig.cnn_blocks must be a positive integer; got {config.cnn_blocks!r}")
     if config.cnn_fuse not in CNN_FUSES:
         raise ValueError(f"EvlaConfig.cnn_fuse must be one of {CNN_FUSES}; got {config.cnn_fuse!r}")
@@ -147,13 +139,13 @@ def check_fusion(config) -> None:
             config.event_frame = EventFrameSpec.from_dict(raw).to_dict()
         except (ValueError, TypeError) as err:
             raise ValueError(f"EvlaConfig.event_frame {raw!r}: {err}") from None
-    if not _is_number(config.image_dropout) or not 0.0 <= config.image_dropout <= 1.0:
+    if not is_finite_real(config.image_dropout) or not 0.0 <= config.image_dropout <= 1.0:
         raise ValueError(f"EvlaConfig.image_dropout must be in [0, 1]; got {config.image_dropout!r}")
     lux = config.dark_dropout_lux
     if (
         not isinstance(lux, (list, tuple))
         or len(lux) != 2
-        or not all(_is_number(v) and v > 0 for v in lux)
+        or not all(is_finite_real(v) and v > 0 for v in lux)
         or lux[0] > lux[1]
     ):
         raise ValueError(f"EvlaConfig.dark_dropout_lux must be [low, high] lux with 0 < low <= high; got {lux!r}")
@@ -170,7 +162,7 @@ def check_fusion(config) -> None:
     if (
         not isinstance(depths, (list, tuple))
         or not depths
-        or not all(_is_int(d) and 1 <= d <= config.vit_depth for d in depths)
+        or not all(is_integer(d) and 1 <= d <= config.vit_depth for d in depths)
         or any(a >= b for a, b in itertools.pairwise(depths))
     ):
         raise ValueError(
@@ -182,7 +174,7 @@ def check_fusion(config) -> None:
 def check_images(config) -> None:
     """The image augmentation and enhancement fields."""
     if (
-        not _is_int(config.random_shift_px)
+        not is_integer(config.random_shift_px)
         or not 0 <= config.random_shift_px <= min(config.image_height, config.image_width) // 4
     ):
         raise ValueError(
@@ -196,16 +188,21 @@ def check_images(config) -> None:
             "EvlaConfig.augment=True does not apply to fusion='overlay': the overlay image already carries the "
             "event colours, and darkening or blurring them is not the paper's image augmentation"
         )
-    if not _is_number(config.augment_prob) or not 0.0 <= config.augment_prob <= 1.0:
+    if not is_finite_real(config.augment_prob) or not 0.0 <= config.augment_prob <= 1.0:
         raise ValueError(f"EvlaConfig.augment_prob must be in [0, 1]; got {config.augment_prob!r}")
     g = config.augment_gamma
-    if not isinstance(g, (list, tuple)) or len(g) != 2 or not all(_is_number(v) and v > 0 for v in g) or g[0] > g[1]:
+    if (
+        not isinstance(g, (list, tuple))
+        or len(g) != 2
+        or not all(is_finite_real(v) and v > 0 for v in g)
+        or g[0] > g[1]
+    ):
         raise ValueError(f"EvlaConfig.augment_gamma must be [low, high] with 0 < low <= high; got {g!r}")
     b = config.augment_blur_px
     if (
         not isinstance(b, (list, tuple))
         or len(b) != 2
-        or not all(_is_int(v) and v >= 3 and v % 2 for v in b)
+        or not all(is_integer(v) and v >= 3 and v % 2 for v in b)
         or b[0] > b[1]
     ):
         raise ValueError(f"EvlaConfig.augment_blur_px must be [low, high], odd integers >= 3, low <= high; got {b!r}")
@@ -218,6 +215,6 @@ def check_images(config) -> None:
             f"fusion={config.fusion!r} reads none"
         )
     s = config.retinex_sigmas
-    if not isinstance(s, (list, tuple)) or not s or not all(_is_number(v) and v > 0 for v in s):
+    if not isinstance(s, (list, tuple)) or not s or not all(is_finite_real(v) and v > 0 for v in s):
         raise ValueError(f"EvlaConfig.retinex_sigmas must be a non-empty list of positive numbers; got {s!r}")
     config.retinex_sigmas = [float(v) for v in s]
