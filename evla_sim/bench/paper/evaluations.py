@@ -1,6 +1,6 @@
 """The paper's tables as the study's evaluations, each defined once: the sweep that scores it
 (preset, policies, configurations, seeds, episode cut) and the paper's numbers it is compared
-with (title, lux levels, success % per method, and the pairs of methods its claims rest on).
+with (title, levels, success % per method, and the pairs of methods its claims rest on).
 
 :mod:`evla_sim.bench.paper.paper_comparison` puts the sim's results beside the paper's,
 :mod:`evla_sim.bench.paper.significance` tests the pairs, and
