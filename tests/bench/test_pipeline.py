@@ -374,3 +374,29 @@ def test_an_evaluation_cuts_its_presets_tasks_and_names_one_the_preset_lacks(tmp
     wrong = study.EvaluationPlan("x", "lowlight", ("image_only",), tasks=("EVLA/Sorting-v0",))
     with pytest.raises(ValueError, match=r"preset 'lowlight' has no task \['EVLA/Sorting-v0'\]"):
         pipeline.preset(wrong)
+
+
+def test_the_break_point_interval_brackets_the_point_and_says_where_it_is_open():
+    """A curve that drops from all to none between two levels breaks at their midpoint in every
+    redrawn curve; a noisy one gives an interval around its point estimate; a curve that stays
+    high gives an interval open past the harshest level. Exposure curves run the other way."""
+
+    def cells(curve, n=20):
+        return {lv: {"n": n, "successes": wins} for lv, wins in curve.items()}
+
+    sharp = paper_comparison.below_half_interval(cells({75: 20, 40: 20, 30: 0, 20: 0}))
+    assert sharp == {"range": [35.0, 35.0], "note": "95 %: 35 lux"}
+    noisy = cells({75: 19, 40: 15, 35: 11, 30: 6, 25: 2})
+    point = paper_comparison.below_half({lv: 100 * c["successes"] / 20 for lv, c in noisy.items()})["level"]
+    high, low = paper_comparison.below_half_interval(noisy)["range"]
+    assert 25 <= low < point < high <= 75
+    assert paper_comparison.below_half_interval(noisy) == paper_comparison.below_half_interval(noisy)  # seeded
+    edge = paper_comparison.below_half_interval(cells({75: 20, 40: 16, 20: 11}))  # 55 % at 20 lux
+    assert 20 < edge["range"][0] < 40 and edge["range"][1] is None and edge["note"].endswith("to past 20 lux")
+    never = paper_comparison.below_half_interval(cells({75: 20, 40: 20, 20: 20}))
+    assert never == {"range": [None, None], "note": "95 %: past 20 lux"}
+    dark = paper_comparison.below_half_interval(cells({75: 0, 20: 0}))
+    assert dark == {"range": [None, None], "note": "95 %: before 75 lux"}
+    blur = paper_comparison.below_half_interval(cells({100: 20, 300: 20, 1000: 0}), "ms")
+    assert blur["range"] == [650.0, 650.0] and blur["note"] == "95 %: 650 ms"
+    assert paper_comparison.below_half_interval(cells({75: 3})) is None

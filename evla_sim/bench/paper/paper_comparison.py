@@ -3,7 +3,8 @@ Vision-Language-Action Model for Dark and Blurred Scenes" (Pick-Place, 20 trials
 Tab. 1, Tab. 2, Tab. 3, Tab. 4, Tab. S1, Tab. S4 and the augmentation ablation) next to what
 ``benchmarks/results/<evaluation>/results.json`` measured, with 95 % Wilson intervals of the
 sim's success rate, its partial credit, and the level (illuminance, or exposure for Tab. 3) at
-which each method falls below 50 % success (linear between the two levels that bracket it).
+which each method falls below 50 % success (linear between the two levels that bracket it),
+with a 95 % parametric-bootstrap interval for the sim's (:func:`below_half_interval`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 import itertools
 import json
 from pathlib import Path
+
+import numpy as np
 
 from evla_sim.bench.paper.evaluations import EVALUATIONS, condition_level, mildest_first
 from evla_sim.bench.sweeps.stats import wilson_interval
@@ -75,6 +78,55 @@ def below_half(curve: dict[float, float], unit: str = "lux") -> dict:
     return {"level": None, "between": None, "note": f"at or above 50 % through {ordered[-1][0]:g} {unit}"}
 
 
+BOOTSTRAP_DRAWS = 2000
+BOOTSTRAP_SEED = 0
+"""The break-point interval's resamples and generator seed (the same table on every run)."""
+
+
+def _crossing_position(success_pct: list[float]) -> float:
+    """Where a curve (success % per level, mildest first) first falls below 50 %, as a position
+    along its levels: k + fraction between level k and k + 1; -0.5 when it is below 50 % already
+    at the mildest level, len - 0.5 when it never falls below."""
+    if success_pct[0] < 50:
+        return -0.5
+    for k, (mild, harsh) in enumerate(itertools.pairwise(success_pct)):
+        if harsh < 50:
+            return k + (mild - 50) / (mild - harsh)
+    return len(success_pct) - 0.5
+
+
+def below_half_interval(cells: dict[float, dict], unit: str = "lux") -> dict | None:
+    """95 % interval of where the sim's curve falls below 50 % (:func:`below_half`), from
+    ``cells`` ({level: {"n", "successes"}}, :func:`measured_cells`): each level's success count
+    redrawn :data:`BOOTSTRAP_DRAWS` times from a binomial with the cell's n and success rate (a
+    parametric bootstrap over the episodes, each level independent), the crossing found on every
+    redrawn curve, and its 2.5 and 97.5 percentiles mapped back to levels.
+
+    Returns ``{"range": [low, high] or None at an open end, "note": text}``; an open end is a
+    crossing before the mildest level or past the harshest. None for fewer than two levels."""
+    levels = mildest_first(cells, unit)
+    if len(levels) < 2:
+        return None
+    n = np.array([cells[lv]["n"] for lv in levels])
+    rate = np.array([cells[lv]["successes"] for lv in levels]) / np.maximum(n, 1)
+    draws = np.random.default_rng(BOOTSTRAP_SEED).binomial(n, rate, size=(BOOTSTRAP_DRAWS, len(levels)))
+    positions = [_crossing_position(list(100.0 * d / np.maximum(n, 1))) for d in draws]
+    ends, words = [], []
+    for q in np.quantile(positions, [0.025, 0.975]):
+        if q < 0:
+            ends.append(None)
+            words.append(f"before {levels[0]:g}")
+        elif q > len(levels) - 1:
+            ends.append(None)
+            words.append(f"past {levels[-1]:g}")
+        else:
+            k = min(int(q), len(levels) - 2)
+            ends.append(float(levels[k] + (q - k) * (levels[k + 1] - levels[k])))
+            words.append(f"{ends[-1]:.0f}")
+    span = words[0] if words[0] == words[1] else f"{words[0]} to {words[1]}"
+    return {"range": ends, "note": f"95 %: {span} {unit}"}
+
+
 def _fmt(v) -> str:
     return "-" if v is None else f"{v:g}"
 
@@ -96,7 +148,10 @@ def compare_evaluation(name: str, results: dict, where: str, borrowed: dict | No
                 "paper_label": paper_label,
                 "paper_success_pct": {str(k): v for k, v in paper_curve.items()},
                 "sim": {f"{level:g}": sim[level] for level in mildest_first(sim, unit)},
-                "sim_below_half": below_half({level: c["success_pct"] for level, c in sim.items()}, unit),
+                "sim_below_half": {
+                    **below_half({level: c["success_pct"] for level, c in sim.items()}, unit),
+                    "interval": below_half_interval(sim, unit),
+                },
                 "paper_below_half": below_half({k: v for k, v in paper_curve.items() if v is not None}, unit),
             }
         )
@@ -139,7 +194,8 @@ def to_markdown(comparison: dict) -> str:
             "Each sim cell: success % of its episodes (the fixed configurations x seeds of the run), its 95 % Wilson "
             "interval, the mean partial credit (pick 50 % + place 50 %) and the number of episodes n. Paper cells: success % of 20 "
             "real trials. `< 50 %` gives where each curve first falls below 50 % success going darker (or, "
-            "for blur, to longer exposures), linear between the two bracketing levels."
+            "for blur, to longer exposures), linear between the two bracketing levels; for the sim, with its 95 % "
+            "interval from a parametric bootstrap of the episodes (each level's successes redrawn 2000 times)."
         ),
     ]
     for table in comparison.values():
@@ -175,7 +231,9 @@ def to_markdown(comparison: dict) -> str:
                     if c is None
                     else f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}-{c['ci95_pct'][1]:.0f}] ({c['partial_pct']:.0f}) n={c['n']}"
                 )
-            blocks.append(f"| {row['row']} | sim | {' | '.join(sim_cells)} | {row['sim_below_half']['note']} |")
+            half = row["sim_below_half"]
+            note = half["note"] + (f"; {half['interval']['note']}" if half.get("interval") else "")
+            blocks.append(f"| {row['row']} | sim | {' | '.join(sim_cells)} | {note} |")
     return "\n".join(blocks) + "\n"
 
 
