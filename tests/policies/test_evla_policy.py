@@ -295,6 +295,22 @@ def test_a_bad_config_names_the_field(changes, message):
         EvlaConfig(**{**TINY, **changes})
 
 
+def test_numpy_numbers_are_accepted_and_saved_as_plain_json(tmp_path):
+    """A config built from numpy values (a sweep script's np.int64 seed, an np.float32 rate)
+    validates like Python numbers and writes a config.json that loads back (json cannot encode
+    numpy scalars)."""
+    config = EvlaConfig(
+        **{**TINY, "seed": np.int64(3), "image_dropout": np.float32(0.25), "fusion": "adapter"},
+        fusion_depths=[np.int64(1), 2],
+    )
+    assert type(config.seed) is int and type(config.image_dropout) is float and config.fusion_depths == [1, 2]
+    config._save_pretrained(tmp_path)
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved["seed"] == 3 and saved["image_dropout"] == 0.25 and saved["fusion_depths"] == [1, 2]
+    with pytest.raises(ValueError, match="EvlaConfig.seed must be an integer; got True"):
+        EvlaConfig(**{**TINY, "seed": np.bool_(True)})
+
+
 # --- images -----------------------------------------------------------------------------------
 def test_augmentation_follows_its_generator_and_rate():
     images = torch.rand(200, 3, 24, 32, generator=torch.Generator().manual_seed(0))

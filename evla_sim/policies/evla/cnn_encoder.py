@@ -23,8 +23,8 @@ event branch with its own stages G_k of the same widths. After image stage k::
     E^(k) = G_k(E^(k-1)),   F <- F + Fuse_k(Concat(F, E^(k)))   (per pixel, along channels)
 
 ``Fuse_k`` (``config.cnn_fuse``): ``"mlp"``, the paper's Fuse = MLP(Concat(.)) (its Eq. 6 and
-Sec. S2: channel concatenation, then an MLP whose hidden width is the concatenation's, 1536 for
-768 + 768) as two 1x1 convolutions with a GELU between, hidden width 2 C_k; or ``"linear"``, one
+its supplementary implementation details: channel concatenation, then an MLP whose hidden width
+is the concatenation's, 1536 for 768 + 768) as two 1x1 convolutions with a GELU between, hidden width 2 C_k; or ``"linear"``, one
 1x1 convolution (the first CNN adapters). A linear fusion adds the same event term whatever the
 image shows; the MLP's nonlinearity lets the image features gate it. The last convolution of
 each ``Fuse_k`` is zero-initialised, so at initialisation the fused encoder is exactly the image

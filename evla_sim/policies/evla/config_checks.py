@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
+
 from evla_sim.events.spec import EventFrameSpec
 from evla_sim.policies.inputs import FUSIONS
 from evla_sim.values import is_finite_real, is_integer
@@ -19,6 +21,17 @@ ENCODERS = ("vit", "cnn")
 CNN_FUSES = ("linear", "mlp")
 ENHANCEMENTS = (None, "gamma", "clahe", "retinex")
 TRAIN_STAGES = ("joint", "events", "joint_frozen_image")
+
+
+def plain_python_numbers(config) -> None:
+    """Numpy scalars in the config's fields (and in its list fields) become Python numbers:
+    the checks accept them as numbers (:func:`evla_sim.values.is_integer`), and ``config.json``
+    must be plain JSON."""
+    for name, value in vars(config).items():
+        if isinstance(value, np.generic):
+            setattr(config, name, value.item())
+        elif isinstance(value, list) and any(isinstance(v, np.generic) for v in value):
+            setattr(config, name, [v.item() if isinstance(v, np.generic) else v for v in value])
 
 
 def evenly_spaced_depths(depth: int, count: int) -> list[int]:

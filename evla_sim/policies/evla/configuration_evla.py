@@ -210,6 +210,7 @@ class EvlaConfig(PreTrainedConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        checks.plain_python_numbers(self)
         checks.check_ints(self)
         checks.check_fusion(self)
         checks.check_images(self)
