@@ -22,6 +22,7 @@ import torch
 
 from evla_sim.events.spec import EventFrameSpec
 from evla_sim.features import ACTION_KEY
+from evla_sim.values import finite_number
 
 
 class ChunkedRolloutPolicy:
@@ -34,6 +35,12 @@ class ChunkedRolloutPolicy:
         event_frame: the spec of the event input to read (None exactly for ``fusion="image"``);
             may differ from the checkpoint's (a benchmark variant changes the window or the
             representation).
+        action_resolution: round every action value to a multiple of this (> 0, LeRobot SO100
+            units: degrees for the arm joints, 0-100 for the gripper); None: as predicted.
+            Rounding far below the servo's resolution (the STS3215's 360 / 4096 = 0.088 degree
+            per encoder step) does not change what the arm can do, and it absorbs the last-bit
+            differences between torch's CPU kernel levels, so runs on machines with other
+            instruction sets stay identical in most episodes.
     """
 
     done = False
@@ -44,6 +51,7 @@ class ChunkedRolloutPolicy:
         preprocessor,
         postprocessor,
         event_frame: EventFrameSpec | None,
+        action_resolution: float | None = None,
     ):
         fusion = policy.config.fusion
         if (event_frame is None) != (fusion == "image"):
@@ -53,6 +61,9 @@ class ChunkedRolloutPolicy:
             )
         self.policy, self.preprocessor, self.postprocessor = policy, preprocessor, postprocessor
         self.event_frame = event_frame
+        self.action_resolution = (
+            None if action_resolution is None else finite_number("action_resolution", action_resolution, positive=True)
+        )
         self.policy.eval()
         self.reset()
 
@@ -97,7 +108,10 @@ class ChunkedRolloutPolicy:
             action = self.postprocessor(self.policy.select_action({}))
         if isinstance(action, dict):
             action = action[ACTION_KEY]
-        return np.asarray(action, dtype=np.float32).reshape(-1)
+        action = np.asarray(action, dtype=np.float32).reshape(-1)
+        if self.action_resolution is not None:
+            action = (np.round(action / self.action_resolution) * self.action_resolution).astype(np.float32)
+        return action
 
 
 def untrained_config_fields(factory: str, options: dict, event_frame: EventFrameSpec | None) -> dict:

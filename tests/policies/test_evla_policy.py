@@ -526,6 +526,23 @@ def test_a_checkpoint_drives_the_env(tmp_path):
     assert outcome.steps == 2
 
 
+def test_the_action_resolution_rounds_each_action_and_names_a_bad_value(tmp_path):
+    """``action_resolution`` (a checkpoint option): every action value a multiple of it, within
+    half a step of the unrounded action, so cross-kernel last-bit differences vanish."""
+    config = tiny("image")
+    save_evla_checkpoint(tmp_path, make(config), *make_evla_pre_post_processors(config, STATS))
+    obs = observation()
+    plain = make_evla_policy(None, None, checkpoint=str(tmp_path))
+    rounded = make_evla_policy(None, None, checkpoint=str(tmp_path), action_resolution=0.25)
+    a, b = plain(obs), rounded(obs)
+    assert b.dtype == np.float32 and np.allclose(b / 0.25, np.round(b / 0.25), atol=1e-4)
+    assert np.all(np.abs(a - b) <= 0.125 + 1e-5) and not np.array_equal(a, b)
+    assert plain.action_resolution is None
+    for bad in (0, -0.01, float("nan"), "0.01", True):
+        with pytest.raises(ValueError, match=rf"action_resolution must be a finite number > 0; got {bad!r}"):
+            make_evla_policy(None, None, checkpoint=str(tmp_path), action_resolution=bad)
+
+
 def test_local_vision_weights_load_with_a_resampled_grid(tmp_path):
     from safetensors.torch import save_file
     from timm.models.vision_transformer import VisionTransformer

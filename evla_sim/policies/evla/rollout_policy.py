@@ -27,7 +27,7 @@ class EvlaRolloutPolicy(ChunkedRolloutPolicy):
         return observation_to_model_input(obs, self.policy.config)
 
 
-CHECKPOINT_OPTIONS = ("device", "n_action_steps", "temporal_ensemble_coeff")
+CHECKPOINT_OPTIONS = ("device", "n_action_steps", "temporal_ensemble_coeff", "action_resolution")
 """The recipe options that apply to a trained checkpoint: how it executes, not what it learned."""
 
 
@@ -47,7 +47,8 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
             ``n_action_steps`` (actions executed from each predicted chunk before the next is
             predicted, 1 ... ``chunk_size``; default: the checkpoint's) and
             ``temporal_ensemble_coeff`` (ACT's temporal ensembling, with ``n_action_steps`` 1;
-            see :class:`EvlaConfig`); without, ``random_weights`` (True, the default: the one
+            see :class:`EvlaConfig`) and ``action_resolution`` (round each action to a multiple
+            of it; :class:`~evla_sim.policies.chunked_rollout.ChunkedRolloutPolicy`); without, ``random_weights`` (True, the default: the one
             allowed value) and :class:`EvlaConfig` fields (e.g. a tiny size). ``fusion``
             defaults to ``"image"`` when ``event_frame`` is None and to ``"adapter"`` otherwise;
             ``event_frame`` of the config follows ``event_frame``.
@@ -79,8 +80,10 @@ def make_evla_policy(env, event_frame: EventFrameSpec | None, checkpoint: str | 
                 )
             policy.config.temporal_ensemble_coeff = None if coeff is None else float(coeff)
         policy.reset()
+        resolution = options.get("action_resolution")
     else:
         config = EvlaConfig(**untrained_config_fields("make_evla_policy", options, event_frame))
         policy = seeded(EvlaPolicy, config)
         pre, post = make_evla_pre_post_processors(config, dataset_stats=None)
-    return EvlaRolloutPolicy(policy, pre, post, event_frame)
+        resolution = None
+    return EvlaRolloutPolicy(policy, pre, post, event_frame, resolution)
