@@ -65,17 +65,18 @@ def below_half(curve: dict[float, float], unit: str = "lux") -> dict:
     """Where a success curve ``{level: success %}`` first falls below 50 % going harsher (darker
     in lux, longer in exposure ms): ``{"level": interpolated level or None, "between": [milder,
     harsher] or None, "note": text}``."""
-    ordered = [(level, curve[level]) for level in mildest_first(curve, unit)]
-    if not ordered:
+    levels = mildest_first(curve, unit)
+    if not levels:
         return {"level": None, "between": None, "note": "no levels"}
-    if ordered[0][1] < 50:
-        return {"level": None, "between": None, "note": f"below 50 % already at {ordered[0][0]:g} {unit}"}
-    for (mild, s_mild), (harsh, s_harsh) in itertools.pairwise(ordered):
-        if s_harsh < 50:
-            level = mild + (s_mild - 50) / (s_mild - s_harsh) * (harsh - mild)
-            note = f"~{level:.0f} {unit} (between {mild:g} and {harsh:g})"
-            return {"level": level, "between": [mild, harsh], "note": note}
-    return {"level": None, "between": None, "note": f"at or above 50 % through {ordered[-1][0]:g} {unit}"}
+    crossing = _crossing([curve[level] for level in levels])
+    if crossing == "before":
+        return {"level": None, "between": None, "note": f"below 50 % already at {levels[0]:g} {unit}"}
+    if crossing == "never":
+        return {"level": None, "between": None, "note": f"at or above 50 % through {levels[-1]:g} {unit}"}
+    k, fraction = crossing
+    mild, harsh = levels[k], levels[k + 1]
+    level = mild + fraction * (harsh - mild)
+    return {"level": level, "between": [mild, harsh], "note": f"~{level:.0f} {unit} (between {mild:g} and {harsh:g})"}
 
 
 BOOTSTRAP_DRAWS = 2000
@@ -83,16 +84,34 @@ BOOTSTRAP_SEED = 0
 """The break-point interval's resamples and generator seed (the same table on every run)."""
 
 
-def _crossing_position(success_pct: list[float]) -> float:
-    """Where a curve (success % per level, mildest first) first falls below 50 %, as a position
-    along its levels: k + fraction between level k and k + 1; -0.5 when it is below 50 % already
-    at the mildest level, len - 0.5 when it never falls below."""
+def _crossing(success_pct: list[float]) -> tuple[int, float] | str:
+    """Where a curve (success % per level, mildest first) first falls below 50 %: (k, the
+    fraction of the way from level k to level k + 1), ``"before"`` when it is below 50 % already
+    at the mildest level, ``"never"`` when it never falls below."""
     if success_pct[0] < 50:
-        return -0.5
+        return "before"
     for k, (mild, harsh) in enumerate(itertools.pairwise(success_pct)):
         if harsh < 50:
-            return k + (mild - 50) / (mild - harsh)
-    return len(success_pct) - 0.5
+            return k, (mild - 50) / (mild - harsh)
+    return "never"
+
+
+def _crossing_position(success_pct: list[float]) -> float:
+    """:func:`_crossing` as one position along the levels, for percentiles: k + fraction; -0.5
+    for ``"before"``, len - 0.5 for ``"never"``."""
+    crossing = _crossing(success_pct)
+    if crossing == "before":
+        return -0.5
+    if crossing == "never":
+        return len(success_pct) - 0.5
+    return crossing[0] + crossing[1]
+
+
+def _level_at(levels: list[float], position: float) -> float:
+    """The level at a crossing ``position`` inside the curve (0 <= position <= len - 1), linear
+    between the two levels that bracket it."""
+    k = min(int(position), len(levels) - 2)
+    return float(levels[k] + (position - k) * (levels[k + 1] - levels[k]))
 
 
 def below_half_interval(cells: dict[float, dict], unit: str = "lux") -> dict | None:
@@ -120,8 +139,7 @@ def below_half_interval(cells: dict[float, dict], unit: str = "lux") -> dict | N
             ends.append(None)
             words.append(f"past {levels[-1]:g}")
         else:
-            k = min(int(q), len(levels) - 2)
-            ends.append(float(levels[k] + (q - k) * (levels[k + 1] - levels[k])))
+            ends.append(_level_at(levels, q))
             words.append(f"{ends[-1]:.0f}")
     span = words[0] if words[0] == words[1] else f"{words[0]} to {words[1]}"
     return {"range": ends, "note": f"95 %: {span} {unit}"}

@@ -179,8 +179,7 @@ def run_sweep(
 ) -> dict:
     """``Sweep(preset, policies, tasks, configs, seeds, random_spawns, env_kwargs).run(out_dir,
     **run_options)``: a sweep described and run in one call (:class:`Sweep`, :meth:`Sweep.run`)."""
-    sweep = Sweep(preset, tuple(policies), tasks, configs, seeds, random_spawns, env_kwargs or {})
-    return sweep.run(out_dir, **run_options)
+    return Sweep(preset, policies, tasks, configs, seeds, random_spawns, env_kwargs).run(out_dir, **run_options)
 
 
 def saved_records(results: ResultsFile, jobs: list, repair: bool) -> dict[str, dict]:
