@@ -79,6 +79,13 @@ def _parser() -> argparse.ArgumentParser:
         "standard deviation (degrees), the dataset stores the expert's own actions (default 0: none)",
     )
     p.add_argument(
+        "--action-noise-correlation-s",
+        type=float,
+        default=0.0,
+        help="correlation time of the DART noise (s): 0 (default) draws it afresh every control step, > 0 "
+        "makes it an Ornstein-Uhlenbeck process whose offset carries the arm off the expert's path",
+    )
+    p.add_argument(
         "--width",
         type=int,
         default=346,
@@ -295,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
             max_attempts=args.max_attempts,
             max_episode_steps=args.max_episode_steps,
             action_noise_deg=args.action_noise_deg,
+            action_noise_correlation_s=args.action_noise_correlation_s,
         )
     except ValueError as err:
         print(f"evla-record: error: {err}", file=sys.stderr)

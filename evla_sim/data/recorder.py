@@ -266,8 +266,11 @@ class Recorder:
         """How an episode was made, for the journal: the policy, and the noise injected into
         what the env executed (DART; the stored actions are the policy's own)."""
         made = {"policy": getattr(self._policy, "name", type(self._policy).__name__)}
-        if self.settings.action_noise_deg:
-            made["executed"] = f"policy action + N(0, {self.settings.action_noise_deg:g} deg) per arm joint (DART)"
+        noise, correlation = self.settings.action_noise_deg, self.settings.action_noise_correlation_s
+        if noise:
+            made["executed"] = f"policy action + N(0, {noise:g} deg) per arm joint (DART)"
+            if correlation:
+                made["executed"] += f", Ornstein-Uhlenbeck with a {correlation:g} s correlation time"
         return made
 
     def _rollout(self, env, dataset, seed: int, options: dict) -> dict:
@@ -282,7 +285,7 @@ class Recorder:
             observers=[writer],
             event_frame=self.settings.event_frame,
             done_grace_steps=GRACE_STEPS_AFTER_EXPERT_DONE,
-            execute=ActionNoise.for_episode(noise, seed) if noise else None,
+            execute=ActionNoise.for_episode(noise, seed, self.settings.action_noise_correlation_s) if noise else None,
         )
         return {
             "success": outcome.is_success,

@@ -35,6 +35,9 @@ class RecordingSettings:
         action_noise_deg: DART-style noise injection (:mod:`evla_sim.data.dart`): the standard
             deviation (degrees) of the Gaussian noise added to each executed arm joint target,
             while the stored action stays the expert's; 0 (the default): none.
+        action_noise_correlation_s: the noise's correlation time (s): 0 (the default) draws it
+            afresh at every control step; > 0 makes it an Ornstein-Uhlenbeck process whose offset
+            persists for about that long (:class:`evla_sim.data.dart.ActionNoise`).
     """
 
     width: int = 346
@@ -48,6 +51,7 @@ class RecordingSettings:
     max_attempts: int = 3
     max_episode_steps: int | None = None
     action_noise_deg: float = 0.0
+    action_noise_correlation_s: float = 0.0
 
     def __post_init__(self):
         if self.max_episode_steps is not None and (
@@ -76,6 +80,16 @@ class RecordingSettings:
         object.__setattr__(
             self, "action_noise_deg", finite_number("action_noise_deg", self.action_noise_deg, positive=False)
         )
+        object.__setattr__(
+            self,
+            "action_noise_correlation_s",
+            finite_number("action_noise_correlation_s", self.action_noise_correlation_s, positive=False),
+        )
+        if self.action_noise_correlation_s and not self.action_noise_deg:
+            raise ValueError(
+                f"action_noise_correlation_s={self.action_noise_correlation_s!r} needs action_noise_deg > 0 "
+                "(the noise it correlates)"
+            )
         if not isinstance(self.event_frame, EventFrameSpec):
             raise ValueError(f"event_frame must be an EventFrameSpec; got {self.event_frame!r}")
         object.__setattr__(self, "event_frame", self.event_frame.resolve(self.bayer))  # what is stored
@@ -91,8 +105,9 @@ class RecordingSettings:
         """Plain JSON values (the form stored in ``recording.json`` and compared on resume)."""
         d = dataclasses.asdict(self)
         d["event_frame"] = self.event_frame.to_dict()
-        if not d["action_noise_deg"]:  # datasets recorded before the option existed read the same
-            del d["action_noise_deg"]
+        for name in ("action_noise_deg", "action_noise_correlation_s"):
+            if not d[name]:  # datasets recorded before the option existed read the same
+                del d[name]
         return json.loads(json.dumps(d))
 
     @classmethod

@@ -409,5 +409,12 @@ def test_dart_noise_is_refused_unless_finite_and_not_negative():
         with pytest.raises(ValueError, match="action_noise_deg must be a finite number >= 0"):
             RecordingSettings(action_noise_deg=bad)
     assert "action_noise_deg" not in RecordingSettings().to_dict()  # older datasets resume unchanged
+    assert "action_noise_correlation_s" not in RecordingSettings().to_dict()
+    with pytest.raises(ValueError, match="action_noise_correlation_s must be a finite number >= 0; got -1"):
+        RecordingSettings(action_noise_deg=1.0, action_noise_correlation_s=-1)
+    with pytest.raises(ValueError, match="action_noise_correlation_s=0.5 needs action_noise_deg > 0"):
+        RecordingSettings(action_noise_correlation_s=0.5)
+    correlated = RecordingSettings(action_noise_deg=1.5, action_noise_correlation_s=0.5)
+    assert RecordingSettings.from_dict(correlated.to_dict()) == correlated
     with pytest.raises(ValueError, match="device_seed must be an integer >= 0; got 1.5"):
         RecordingSettings(device_seed=1.5)

@@ -292,6 +292,8 @@ class Pipeline(StudyState):
         argv += ["--seed", str(plan.seed), "--no-progress", "--json", str(L.root / "data" / f"{plan.name}.record.json")]
         if plan.action_noise_deg:
             argv += ["--action-noise-deg", f"{plan.action_noise_deg:g}"]
+        if plan.action_noise_correlation_s:
+            argv += ["--action-noise-correlation-s", f"{plan.action_noise_correlation_s:g}"]
         if status == "partial" and (out / "meta").exists():
             argv.append("--resume")
         write_stamp(stamp_path, "record", plan.name, inputs, False, previous)

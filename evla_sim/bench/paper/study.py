@@ -23,7 +23,8 @@ class DatasetPlan:
     ``episodes_per_lux`` demonstrations per lux level (half from home, half from random arm
     poses) plus ``recovery`` recovery episodes from random poses, at ``recovery_lux``;
     ``action_noise_deg`` > 0 records them with DART noise injection (``evla-record
-    --action-noise-deg``: the executed arm targets noisy, the stored actions the expert's).
+    --action-noise-deg``: the executed arm targets noisy, the stored actions the expert's), with
+    the correlation time ``action_noise_correlation_s`` (s; ``--action-noise-correlation-s``).
     """
 
     name: str
@@ -34,13 +35,15 @@ class DatasetPlan:
     task: str = PICK_PLACE
     seed: int = 0
     action_noise_deg: float = 0.0
+    action_noise_correlation_s: float = 0.0
 
     def to_dict(self) -> dict:
-        """The plan's fields (``action_noise_deg`` only when set, so the plans without it keep
-        their hashes)."""
+        """The plan's fields (the noise's only when set, so the plans without it keep their
+        hashes)."""
         out = asdict(self)
-        if not out["action_noise_deg"]:
-            del out["action_noise_deg"]
+        for name in ("action_noise_deg", "action_noise_correlation_s"):
+            if not out[name]:
+                del out[name]
         return out
 
 
