@@ -48,6 +48,7 @@ from pathlib import Path
 def _parser() -> argparse.ArgumentParser:
     from evla_sim.data.plan import PAPER_LUX, PAPER_RECOVERY_EPISODES, PAPER_RECOVERY_LUX
     from evla_sim.events import REPRESENTATIONS
+    from evla_sim.experts.build import EXPERT_KINDS
 
     p = argparse.ArgumentParser(
         prog="evla-record", description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
@@ -77,6 +78,13 @@ def _parser() -> argparse.ArgumentParser:
         default=0.0,
         help="DART noise injection: the env executes the expert's arm targets plus Gaussian noise of this "
         "standard deviation (degrees), the dataset stores the expert's own actions (default 0: none)",
+    )
+    p.add_argument(
+        "--expert",
+        default="timed",
+        choices=list(EXPERT_KINDS),
+        help="the scripted expert: 'timed' (minimum-jerk plan, the default) or 'markovian' (every action a "
+        "function of the state)",
     )
     p.add_argument(
         "--action-noise-correlation-s",
@@ -303,6 +311,7 @@ def main(argv: list[str] | None = None) -> int:
             max_episode_steps=args.max_episode_steps,
             action_noise_deg=args.action_noise_deg,
             action_noise_correlation_s=args.action_noise_correlation_s,
+            expert=args.expert,
         )
     except ValueError as err:
         print(f"evla-record: error: {err}", file=sys.stderr)

@@ -85,7 +85,7 @@ class Recorder:
         image_writer_threads: threads that write the frames' PNGs while the env steps
             (LeRobot's asynchronous image writer; 0 writes them in the recording thread).
         policy_factory: ``env -> Policy`` for each env the recorder makes (default: the task's
-            scripted expert, :func:`evla_sim.experts.for_env`).
+            scripted expert of ``settings.expert``, :func:`evla_sim.experts.for_env`).
 
     Raises:
         RecordingError: ``root`` is a file, a non-empty folder that is not a dataset, holds a
@@ -117,7 +117,11 @@ class Recorder:
         self.commit = EpisodeCommit(self.root)
         self._dataset = None
         if policy_factory is None:
-            from evla_sim.experts import for_env as policy_factory
+            from evla_sim.experts import for_env
+
+            def policy_factory(env):
+                return for_env(env, kind=self.settings.expert)
+
         self.policy_factory = policy_factory
         self._env = None
         self._env_key = None

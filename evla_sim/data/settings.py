@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from evla_sim.data.plan import EpisodeSlot
 from evla_sim.events.spec import EventFrameSpec
+from evla_sim.experts.build import check_expert_kind
 from evla_sim.sensors.config import MAX_EXPOSURE_S
 from evla_sim.values import finite_number
 
@@ -38,6 +39,8 @@ class RecordingSettings:
         action_noise_correlation_s: the noise's correlation time (s): 0 (the default) draws it
             afresh at every control step; > 0 makes it an Ornstein-Uhlenbeck process whose offset
             persists for about that long (:class:`evla_sim.data.dart.ActionNoise`).
+        expert: the scripted expert that acts and labels (``evla_sim.experts.EXPERT_KINDS``):
+            ``"timed"`` (the default) or ``"markovian"``.
     """
 
     width: int = 346
@@ -52,6 +55,7 @@ class RecordingSettings:
     max_episode_steps: int | None = None
     action_noise_deg: float = 0.0
     action_noise_correlation_s: float = 0.0
+    expert: str = "timed"
 
     def __post_init__(self):
         if self.max_episode_steps is not None and (
@@ -90,6 +94,7 @@ class RecordingSettings:
                 f"action_noise_correlation_s={self.action_noise_correlation_s!r} needs action_noise_deg > 0 "
                 "(the noise it correlates)"
             )
+        check_expert_kind(self.expert)
         if not isinstance(self.event_frame, EventFrameSpec):
             raise ValueError(f"event_frame must be an EventFrameSpec; got {self.event_frame!r}")
         object.__setattr__(self, "event_frame", self.event_frame.resolve(self.bayer))  # what is stored
@@ -108,6 +113,8 @@ class RecordingSettings:
         for name in ("action_noise_deg", "action_noise_correlation_s"):
             if not d[name]:  # datasets recorded before the option existed read the same
                 del d[name]
+        if d["expert"] == "timed":
+            del d["expert"]
         return json.loads(json.dumps(d))
 
     @classmethod

@@ -11,11 +11,12 @@ A recipe is a JSON object::
       "event_frame": null,                  # the EventFrameSpec the policy reads, or null
       "checkpoint": null,                   # a file or folder, hashed into the recipe's identity
       "entry_point": "pkg.module:factory",  # kind "entry_point" only
-      "options": {}                         # kind "entry_point" only: factory keyword arguments
+      "options": {}                         # factory keyword arguments; "scripted": {"expert": KIND}
     }
 
 Kinds (``"checkpoint"``: below): ``"scripted"`` is the task's privileged-state expert
-(:func:`evla_sim.experts.for_env`), which reads no camera. ``"entry_point"`` imports ``factory`` and calls
+(:func:`evla_sim.experts.for_env`, option ``"expert"``: ``"timed"``, the default, or
+``"markovian"``), which reads no camera. ``"entry_point"`` imports ``factory`` and calls
 ``factory(env=env, event_frame=spec, **options)`` (plus ``checkpoint=PATH`` when the recipe
 names one, resolved against the recipe file's folder), which must return a Policy: the way to
 score your own policy with ``evla-bench`` without changing evla-sim. The module must be
@@ -171,6 +172,8 @@ def load_recipe(name: str) -> PolicyRecipe:
         entry_point = CHECKPOINT_FACTORY
     if not isinstance(options, dict):
         raise ValueError(f"policy recipe {path}: options must be a JSON object; got {options!r}")
+    if kind == "scripted":
+        _check_scripted_options(path, options)
     _check_random_weights(path, entry_point, raw.get("checkpoint"), options)
     digest = hashlib.sha256(text)
     checkpoint = raw.get("checkpoint")
@@ -192,6 +195,19 @@ def load_recipe(name: str) -> PolicyRecipe:
         entry_point=entry_point,
         options=dict(options),
     )
+
+
+def _check_scripted_options(path: Path, options: dict) -> None:
+    """A scripted recipe's only option is ``"expert"``, the kind of scripted expert."""
+    from evla_sim.experts.build import EXPERT_KINDS
+
+    unknown = sorted(set(options) - {"expert"})
+    if unknown:
+        raise ValueError(f"policy recipe {path} of kind 'scripted' takes only the option 'expert'; got {unknown}")
+    if "expert" in options and options["expert"] not in EXPERT_KINDS:
+        raise ValueError(
+            f"policy recipe {path}: option expert must be one of {list(EXPERT_KINDS)}; got {options['expert']!r}"
+        )
 
 
 def _check_random_weights(path: Path, entry_point: str | None, checkpoint, options: dict) -> None:
@@ -363,7 +379,7 @@ def make_policy(recipe: PolicyRecipe, env, event_frame_overrides: dict | None = 
     if recipe.kind == "scripted":
         from evla_sim.experts import for_env
 
-        policy = for_env(env)
+        policy = for_env(env, kind=recipe.options.get("expert", "timed"))
     else:
         options = dict(recipe.options)
         if recipe.checkpoint is not None:

@@ -294,6 +294,8 @@ class Pipeline(StudyState):
             argv += ["--action-noise-deg", f"{plan.action_noise_deg:g}"]
         if plan.action_noise_correlation_s:
             argv += ["--action-noise-correlation-s", f"{plan.action_noise_correlation_s:g}"]
+        if plan.expert != "timed":
+            argv += ["--expert", plan.expert]
         if status == "partial" and (out / "meta").exists():
             argv.append("--resume")
         write_stamp(stamp_path, "record", plan.name, inputs, False, previous)

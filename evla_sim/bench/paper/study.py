@@ -25,6 +25,7 @@ class DatasetPlan:
     ``action_noise_deg`` > 0 records them with DART noise injection (``evla-record
     --action-noise-deg``: the executed arm targets noisy, the stored actions the expert's), with
     the correlation time ``action_noise_correlation_s`` (s; ``--action-noise-correlation-s``).
+    ``expert`` names the scripted expert (``evla-record --expert``: ``"timed"`` or ``"markovian"``).
     """
 
     name: str
@@ -36,14 +37,17 @@ class DatasetPlan:
     seed: int = 0
     action_noise_deg: float = 0.0
     action_noise_correlation_s: float = 0.0
+    expert: str = "timed"
 
     def to_dict(self) -> dict:
-        """The plan's fields (the noise's only when set, so the plans without it keep their
-        hashes)."""
+        """The plan's fields (the noise's and the expert's only when set, so the plans without
+        them keep their hashes)."""
         out = asdict(self)
         for name in ("action_noise_deg", "action_noise_correlation_s"):
             if not out[name]:
                 del out[name]
+        if out["expert"] == "timed":
+            del out["expert"]
         return out
 
 

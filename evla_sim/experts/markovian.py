@@ -1,0 +1,342 @@
+"""A Markovian scripted expert: its action is a function of the simulator's state alone.
+
+:class:`MarkovianExpert` does the jobs of :class:`~evla_sim.experts.expert.PickAndPlaceExpert`
+(approach above the cube, turn the wrist to a cube face, descend, close, lift, carry, lower,
+open, retreat, home) with the same grasp geometry (:mod:`evla_sim.experts.grasp`), but it keeps
+no plan, no timer and no step counter. At every call it reads the state (joint positions and
+speeds, the tcp, the cubes and cups, the contacts) and decides:
+
+1. the job: the first whose cube is not yet placed (in its cup, or resting on its bottom cube);
+2. the phase, from observable conditions only: the cube held between both pads or not, the tcp
+   within a tolerance of the phase's goal, the gripper open or closed, its jaw at rest;
+3. the action: a servo target a bounded step from where the arm *is* towards the phase's goal
+   (a "carrot"), so the arm moves at a capped speed and settles on the goal; the target moves
+   at most ``max_target_step_rad`` from the servos' present targets (``MjData.ctrl``, the last
+   action sent, part of the state), so it changes smoothly where the phase changes.
+
+So the expert is also an oracle (DAgger, Ross et al., AISTATS 2011): called in any state,
+including one a learned policy drove the arm into, it returns the action it would take there,
+``expert()`` or :meth:`MarkovianExpert.action`, and following it from that state completes the
+task. Its rule for each phase is written in :meth:`MarkovianExpert.decide`.
+
+The carrot: a position servo (MuJoCo ``<position>`` actuator, kp 50 N m/rad, critically damped)
+whose target leads the joint by ``d`` moves it at a speed roughly proportional to ``d``; capping
+``d`` caps the speed, and as the goal comes within the cap the target is the goal itself.
+Targets compensate gravity as the timed expert's do (``qfrc_bias / kp``). Units: m, rad, s;
+actions in LeRobot SO100 units (degrees about mid-range, gripper 0-100).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import mujoco
+import numpy as np
+
+from evla_sim.experts import grasp
+from evla_sim.experts.jobs import PlaceJob
+from evla_sim.experts.motion import wrap_angle, yaw_of
+from evla_sim.experts.params import ExpertParams
+from evla_sim.sim import ik, so100, stages
+from evla_sim.values import finite_number
+
+
+@dataclass(frozen=True)
+class TrackingParams:
+    """How the Markovian expert moves and when it counts a goal reached (m, rad, rad/s)."""
+
+    joint_lead_rad: float = 0.15
+    """Largest lead of a servo target over its joint in joint-space moves (rad)."""
+    fast_lead_m: float = 0.025
+    """Largest lead of the tcp target over the tcp in free-space moves (m)."""
+    slow_lead_m: float = 0.010
+    """Largest lead near the cube and the target: descend, lift, lower (m)."""
+    grip_lead_rad: float = 0.35
+    """Largest lead of the gripper target over the gripper joint (rad)."""
+    at_goal_xy_m: float = 0.004
+    """The tcp counts as at a goal within this distance horizontally (m)."""
+    at_goal_z_m: float = 0.005
+    """... and this distance vertically (m)."""
+    above_xy_m: float = 0.012
+    """The tcp counts as above the cube or the target within this distance horizontally (m)."""
+    roll_tol_rad: float = 0.06
+    """The wrist counts as turned to the grasp within this angle (rad)."""
+    open_tol_rad: float = 0.05
+    """The gripper counts as open within this angle of the open jaw (rad)."""
+    still_rad_s: float = 0.08
+    """A closing gripper whose joint moves slower than this has closed (rad/s)."""
+    closed_tol_rad: float = 0.03
+    """A gripper within this angle of its closed target, with no cube between its pads, missed (rad)."""
+    home_tol_rad: float = 0.03
+    """The arm counts as home within this angle at every joint (rad)."""
+    max_target_step_rad: float = 0.06
+    """Largest change of any servo target from one control step to the next (rad; 1.8 rad/s
+    at 30 Hz): the targets move smoothly even where the phase changes."""
+    travel_clearance_m: float = 0.02
+    """Below the pre-grasp height by more than this, away from the cube, the tcp rises
+    straight up before it travels (m)."""
+
+    def __post_init__(self):
+        for f in fields(self):
+            finite_number(f.name, getattr(self, f.name), positive=True)
+
+
+class MarkovianExpert:
+    """Pick-and-place of a sequence of jobs whose every action is a function of the state
+    (see the module docstring).
+
+    Args:
+        model, data: the scene; ``data`` is read, never written.
+        jobs: the :class:`PlaceJob`\\ s, done in order (a placed job is never undone).
+        params: the grasp geometry and heights (:class:`ExpertParams`; its timings are unused).
+        tracking: :class:`TrackingParams`.
+        table_height_m: the table top (m); default: the top of the ``table_top`` geom.
+        cups, cubes: bodies the open finger keeps clear of (default: the jobs' cups and cubes).
+
+    ``expert(obs=None)`` -> float32 (6,) absolute joint targets (LeRobot SO100 units).
+    ``phase`` names the rule the last call applied, ``job`` the index of its job (the number of
+    jobs once all are placed), ``done`` is True once every job is placed and the arm is home.
+    It is an :class:`evla_sim.rollout.Policy` (no event frame, one action per call).
+    """
+
+    event_frame = None
+    queued_actions = 0
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        jobs: list[PlaceJob] | tuple[PlaceJob, ...],
+        params: ExpertParams = ExpertParams(),
+        tracking: TrackingParams = TrackingParams(),
+        table_height_m: float | None = None,
+        cups: tuple[str, ...] | None = None,
+        cubes: tuple[str, ...] | None = None,
+    ):
+        if not jobs:
+            raise ValueError("MarkovianExpert needs at least one PlaceJob; got none")
+        self.model, self.data, self.params, self.tracking = model, data, params, tracking
+        self.jobs = tuple(jobs)
+        for j in self.jobs:
+            model.body(j.cube), model.body(j.target)  # KeyError early on bad names
+        self._cups = tuple(cups if cups is not None else dict.fromkeys(j.target for j in self.jobs if j.kind == "cup"))
+        if cubes is None:
+            cubes = dict.fromkeys([j.cube for j in self.jobs] + [j.target for j in self.jobs if j.kind == "stack"])
+        if table_height_m is None:
+            table_height_m = float(data.geom("table_top").xpos[2] + model.geom("table_top").size[2])
+        self.table_height_m = table_height_m
+        self._qadr = so100.joint_qpos_addresses(model)
+        self._dadr = so100.joint_dof_addresses(model)
+        self._act = so100.actuator_ids(model)
+        self._kp = model.actuator_gainprm[self._act, 0].copy()
+        self._limits = so100.joint_limits(model)
+        self._home = so100.home_qpos(model)
+        self._halves = {c: stages.cube_half_size_m(model, c) for c in cubes}
+        self._cup_radius = {c: grasp.cup_outer_radius(model, c) for c in self._cups}
+        self.reset()
+
+    def reset(self) -> None:
+        """Nothing to forget (the expert keeps no plan); clears ``phase`` and ``done``."""
+        self.phase, self.job, self.done = "start", 0, False
+
+    def __call__(self, obs=None) -> np.ndarray:
+        """The action in the current state: float32 (6,) LeRobot SO100 units."""
+        return self.action()
+
+    def action(self) -> np.ndarray:
+        """The oracle: the action the expert takes in the state ``data`` holds now."""
+        phase, q = self.decide()
+        self.phase = phase
+        target = self._servo_targets(q)
+        last = self.data.ctrl[self._act]  # the servo targets now: the last action sent
+        step = self.tracking.max_target_step_rad
+        target = np.clip(last + np.clip(target - last, -step, step), self._limits[:, 0], self._limits[:, 1])
+        return so100.radians_to_lerobot(target, self._limits).astype(np.float32)
+
+    # --- the state ---------------------------------------------------------------------------
+    def _q(self) -> np.ndarray:
+        return self.data.qpos[self._qadr].copy()
+
+    def _tcp(self) -> np.ndarray:
+        return self.data.site(so100.TCP_SITE).xpos.copy()
+
+    def _placed(self, job: PlaceJob) -> bool:
+        if job.kind == "stack":
+            return stages.cube_on_cube(self.model, self.data, job.cube, job.target)
+        return stages.cube_in_cup(self.model, self.data, job.cube, job.target)
+
+    def _over_target(self, job: PlaceJob, xy: np.ndarray) -> bool:
+        """Whether ``xy`` (m) lies over the job's cup or its bottom cube."""
+        centre = self.data.body(job.target).xpos[:2]
+        radius = self._cup_radius[job.target] if job.kind == "cup" else self._halves[job.target] * np.sqrt(2)
+        return bool(np.hypot(*(xy - centre)) <= radius)
+
+    def _grasp_pose(self, job: PlaceJob) -> tuple[np.ndarray, np.ndarray, float]:
+        """tcp position (m), rotation and jaw yaw (rad) of the grasp of the job's cube where it is."""
+        p = self.params
+        cube = self.data.body(job.cube).xpos.copy()
+        discs = grasp.keep_out_discs(self.model, self.data, self._cups, self._halves, job.cube, p)
+        yaw = grasp.grasp_yaw(
+            cube, yaw_of(self.data.body(job.cube).xmat), discs, p.open_finger_reach_m, self._limits[4, 1] - 0.1
+        )
+        pos, rot = grasp.grasp_pose(cube, yaw, self._halves[job.cube], self.table_height_m, p)
+        return pos, rot, yaw
+
+    # --- the rules -----------------------------------------------------------------------------
+    def decide(self) -> tuple[str, np.ndarray]:
+        """The phase and the joint goal (six angles, rad, before gravity compensation) of the
+        current state. The rules, in order of precedence:
+
+        - every job placed: rise clear of the cups, then go home (``done`` once there);
+        - the job's cube between both pads: while the jaw still closes, keep closing (``close``);
+          below the carry height and not yet over the target, rise (``lift``); not over the
+          target, carry at the carry height (``carry``); over it, lower to the release height
+          (``lower``) and there open (``release``);
+        - the cube released over its target but not yet placed (still moving, or touched), or
+          the tcp low over a cup or the job's target: open the jaw and rise to the carry height,
+          then wait there (``retreat``);
+        - the jaw not open and no cube between the pads: at the grasp, keep closing until the jaw
+          has closed; a jaw that closed and missed, one opening, or one closed away from the
+          grasp, opens and rises (``retry``);
+        - at the grasp with the jaw open: close (``close``);
+        - exactly above the grasp with the wrist turned, or already below the pre-grasp height
+          and near it: descend (``descend``);
+        - near the pre-grasp pose: go to it and turn the wrist (``align``); well below it, rise
+          (``rise``); elsewhere, go there in joint space with the wrist at home (``approach``).
+        """
+        p, t = self.params, self.tracking
+        carry_z = self.table_height_m + p.carry_height_m
+        tcp, grip = self._tcp(), float(self.data.qpos[self._qadr[5]])
+        pending = [i for i, j in enumerate(self.jobs) if not self._placed(j)]
+        self.done = False
+        if not pending:
+            self.job = len(self.jobs)
+            if tcp[2] < carry_z - t.at_goal_z_m and self._over_a_cup(tcp[:2]):
+                return "retreat", self._cartesian(self._above(tcp, carry_z), t.slow_lead_m, p.gripper_open_rad)
+            self.done = bool(np.all(np.abs(self._q() - self._home) <= t.home_tol_rad))
+            return "home", self._joint_step(self._home[:5], self._home[5])
+        self.job = pending[0]
+        job = self.jobs[self.job]
+        grip_vel = float(self.data.qvel[self._dadr[5]])  # rad/s, < 0 closing
+        closed = grasp.grip_closed_rad(self._halves[job.cube], p, self._limits[5, 0])
+        if stages.cube_between_fingers(self.model, self.data, job.cube):
+            if grip_vel < -t.still_rad_s:
+                return "close", self._hold(closed)  # the jaw is still closing on the cube
+            release_z = self._release_height(job)
+            above = self._above_target(job, release_z)
+            off_xy = float(np.hypot(*(tcp[:2] - above[:2])))
+            if off_xy > t.above_xy_m:
+                if tcp[2] < carry_z - t.at_goal_z_m:
+                    return "lift", self._cartesian(self._above(tcp, carry_z), t.slow_lead_m, closed)
+                return "carry", self._cartesian(self._above_target(job, carry_z), t.fast_lead_m, closed)
+            if off_xy > t.at_goal_xy_m or abs(tcp[2] - release_z) > t.at_goal_z_m:
+                return "lower", self._cartesian(above, t.slow_lead_m, closed)
+            return "release", self._hold(p.gripper_open_rad)
+        low = tcp[2] < carry_z - t.at_goal_z_m
+        released = self._over_target(job, self.data.body(job.cube).xpos[:2])
+        if released or (low and (self._over_a_cup(tcp[:2]) or self._over_target(job, tcp[:2]))):
+            up = self._above(tcp, max(tcp[2], carry_z))
+            return "retreat", self._cartesian(up, t.slow_lead_m, p.gripper_open_rad)
+        pos, rot, yaw = self._grasp_pose(job)
+        pre = pos + np.array([0.0, 0.0, p.approach_height_m])
+        off_xy = float(np.hypot(*(tcp[:2] - pos[:2])))
+        in_jaws = off_xy <= 2 * t.at_goal_xy_m and abs(tcp[2] - pos[2]) <= 2 * t.at_goal_z_m
+        if grip < p.gripper_open_rad - t.open_tol_rad:
+            if in_jaws and grip_vel <= t.still_rad_s and (grip > closed + t.closed_tol_rad or grip_vel < -t.still_rad_s):
+                return "close", self._hold(closed)
+            return "retry", self._cartesian(self._above(tcp, max(tcp[2], pre[2])), t.slow_lead_m, p.gripper_open_rad)
+        if in_jaws:
+            return "close", self._hold(closed)
+        below_pre = tcp[2] < pre[2] - t.at_goal_z_m
+        if self._wrist_turned(rot) and tcp[2] <= pre[2] + t.at_goal_z_m:
+            if off_xy <= t.at_goal_xy_m or (below_pre and off_xy <= t.above_xy_m):
+                return "descend", self._cartesian(pos, t.slow_lead_m, p.gripper_open_rad, rot)
+        if off_xy <= t.above_xy_m and abs(tcp[2] - pre[2]) <= 2 * t.at_goal_z_m:
+            return "align", self._cartesian(pre, t.slow_lead_m, p.gripper_open_rad, rot)
+        if tcp[2] < pre[2] - t.travel_clearance_m:
+            return "rise", self._cartesian(self._above(tcp, pre[2]), t.slow_lead_m, p.gripper_open_rad)
+        return "approach", self._approach(pre, yaw)
+
+    def _over_a_cup(self, xy: np.ndarray) -> bool:
+        """Whether ``xy`` (m) lies over any cup of the scene (within its outer radius)."""
+        return any(np.hypot(*(xy - self.data.body(c).xpos[:2])) <= r for c, r in self._cup_radius.items())
+
+    def _wrist_turned(self, rot: np.ndarray) -> bool:
+        """Whether the jaws open along the grasp's direction (the tcp's y axis within the
+        tolerance of the goal's, horizontally)."""
+        now = self.data.site(so100.TCP_SITE).xmat.reshape(3, 3)[:, 1]
+        goal = rot[:, 1]
+        angle = wrap_angle(float(np.arctan2(now[1], now[0]) - np.arctan2(goal[1], goal[0])))
+        return abs(angle) <= self.tracking.roll_tol_rad
+
+    def _above(self, tcp: np.ndarray, z: float) -> np.ndarray:
+        return np.array([tcp[0], tcp[1], z])
+
+    def _above_target(self, job: PlaceJob, z: float) -> np.ndarray:
+        offset = self.data.body(job.cube).xpos[:2] - self._tcp()[:2] if job.kind == "stack" else None
+        return grasp.above_target(self.data.body(job.target).xpos.copy(), z, offset)
+
+    def _release_height(self, job: PlaceJob) -> float:
+        cube = self.data.body(job.cube).xpos
+        below = float(max(0.0, self._tcp()[2] - cube[2]))
+        half = self._halves[job.cube]
+        if job.kind == "stack":
+            top = self.data.body(job.target).xpos[2] + self._halves[job.target]
+            return grasp.stack_release_height(top, half, below, self.params)
+        rim = grasp.cup_rim_height(self.model, self.data, job.target)
+        return grasp.cup_release_height(rim, half, below, self.table_height_m, self.params)
+
+    # --- the moves -----------------------------------------------------------------------------
+    def _current_rotation(self) -> np.ndarray:
+        """The tcp's rotation now, with the fingers straightened down (keeps the jaw's yaw)."""
+        y = self.data.site(so100.TCP_SITE).xmat.reshape(3, 3)[:, 1]
+        return ik.downward_rotation(float(np.arctan2(y[1], y[0])))
+
+    def _cartesian(
+        self, goal_m: np.ndarray, lead_m: float, grip_goal: float, rot: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Joint goal that moves the tcp at most ``lead_m`` (m) from where it is towards
+        ``goal_m``, fingers down at rotation ``rot`` (default: the jaw's yaw now)."""
+        tcp = self._tcp()
+        step = np.asarray(goal_m, float) - tcp
+        dist = float(np.linalg.norm(step))
+        target = tcp + (step * (lead_m / dist) if dist > lead_m else step)
+        q_now = self._q()
+        rot = self._current_rotation() if rot is None else rot
+        arm = ik.solve_ik(self.model, self.data, target, rot, q_init=q_now[:5], max_iters=60).q
+        return self._bounded(q_now, arm, grip_goal)
+
+    def _approach(self, pre_m: np.ndarray, yaw: float) -> np.ndarray:
+        """Joint-space move towards the pre-grasp pose ``pre_m`` with the wrist roll at home."""
+        seed = self._home[:5].copy()
+        seed[0] = np.arctan2(pre_m[1], pre_m[0])
+        goal = ik.solve_ik(self.model, self.data, pre_m, ik.downward_rotation(yaw), q_init=seed).q
+        goal = goal.copy()
+        goal[4] = self._home[4]
+        return self._joint_step(goal, self.params.gripper_open_rad)
+
+    def _joint_step(self, arm_goal: np.ndarray, grip_goal: float) -> np.ndarray:
+        return self._bounded(self._q(), np.asarray(arm_goal, float), grip_goal)
+
+    def _bounded(self, q_now: np.ndarray, arm_goal: np.ndarray, grip_goal: float) -> np.ndarray:
+        """Six joint goals: the arm at most ``joint_lead_rad`` from ``q_now`` (the step scaled
+        as a whole, so the path's direction is kept), the gripper at most ``grip_lead_rad``."""
+        t = self.tracking
+        step = arm_goal - q_now[:5]
+        largest = float(np.max(np.abs(step)))
+        if largest > t.joint_lead_rad:
+            step *= t.joint_lead_rad / largest
+        out = q_now.copy()
+        out[:5] += step
+        out[5] = q_now[5] + float(np.clip(grip_goal - q_now[5], -t.grip_lead_rad, t.grip_lead_rad))
+        return out
+
+    def _hold(self, grip_goal: float) -> np.ndarray:
+        """Keep the tcp where it is and move the jaw towards ``grip_goal`` (rad)."""
+        return self._cartesian(self._tcp(), self.tracking.slow_lead_m, grip_goal, None)
+
+    def _servo_targets(self, q: np.ndarray) -> np.ndarray:
+        """Servo targets (rad) for the goal ``q``, compensating gravity as the timed expert does."""
+        target = q.copy()
+        target[:5] += self.data.qfrc_bias[self._dadr[:5]] / self._kp[:5]
+        return np.clip(target, self._limits[:, 0], self._limits[:, 1])
