@@ -7,6 +7,9 @@ Usage::
     evla-record --out data/pp --task EVLA/PickPlace-v0 --episodes-per-lux 10 --recovery 4 --resume
     evla-record --out data/dark --lux 20 --episodes-per-lux 6 --recovery 0   # any lux levels
     evla-record --out data/demos --plan               # print the plan, record nothing
+    evla-record --out data/mk --expert markovian      # the Markovian expert (an oracle for DAgger)
+    evla-record --out data/dagger1 --expert markovian --dagger-policy image_only_200lux \
+        --max-episode-steps 600 --seed 1              # DAgger: the policy acts, the expert labels
     evla-record export-aedat4 --dataset data/demos --episode 0 --out ep0.aedat4
     evla-record attach-events --dataset data/demos_edited --source data/demos
     evla-record --real --port /dev/ttyACM0 --leader-port /dev/ttyACM1 --out data/real \\
@@ -15,7 +18,8 @@ Usage::
 The paper's mix: for each task, demonstrations at 200, 100, 75 and 40 lux, half from the home
 arm pose and half from a random pose, plus 20 recovery episodes from random poses at 200 lux.
 Failed expert attempts are not saved (they are counted, logged in ``meta/evla_sim/episodes.jsonl``
-and retried with a new seed). A killed recording loses at most the episode in progress;
+and retried with a new seed). ``--action-noise-deg`` records DART episodes (:mod:`evla_sim.data.dart`);
+``--dagger-policy`` DAgger episodes, every one kept (:mod:`evla_sim.data.dagger`). A killed recording loses at most the episode in progress;
 ``--resume`` continues it, or appends the new slots of a larger plan.
 
 ``--real`` records teleoperated demonstrations on the real SO100 (a leader arm drives the
@@ -85,6 +89,19 @@ def _parser() -> argparse.ArgumentParser:
         choices=list(EXPERT_KINDS),
         help="the scripted expert: 'timed' (minimum-jerk plan, the default) or 'markovian' (every action a "
         "function of the state)",
+    )
+    p.add_argument(
+        "--dagger-policy",
+        default=None,
+        help="DAgger: this policy recipe (name or file) drives the arm and the Markovian expert (--expert "
+        "markovian) labels every visited state; episodes are kept whether or not the policy succeeds (cut them "
+        "with --max-episode-steps)",
+    )
+    p.add_argument(
+        "--dagger-beta",
+        type=float,
+        default=0.0,
+        help="with --dagger-policy: the probability that a step executes the expert's action instead (default 0)",
     )
     p.add_argument(
         "--action-noise-correlation-s",
@@ -312,6 +329,8 @@ def main(argv: list[str] | None = None) -> int:
             action_noise_deg=args.action_noise_deg,
             action_noise_correlation_s=args.action_noise_correlation_s,
             expert=args.expert,
+            dagger_policy=args.dagger_policy,
+            dagger_beta=args.dagger_beta,
         )
     except ValueError as err:
         print(f"evla-record: error: {err}", file=sys.stderr)

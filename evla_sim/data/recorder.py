@@ -43,6 +43,7 @@ from pathlib import Path
 
 from evla_sim.data import event_files
 from evla_sim.data.commit import STAGING_DIR, STATE_DIR, EpisodeCommit
+from evla_sim.data.dagger import DaggerRollout
 from evla_sim.data.dart import ActionNoise
 from evla_sim.data.features import (
     FPS,
@@ -120,7 +121,13 @@ class Recorder:
             from evla_sim.experts import for_env
 
             def policy_factory(env):
-                return for_env(env, kind=self.settings.expert)
+                expert = for_env(env, kind=self.settings.expert)
+                if self.settings.dagger_policy is None:
+                    return expert
+                from evla_sim.policies.recipes import load_recipe, make_policy
+
+                learner = make_policy(load_recipe(self.settings.dagger_policy), env)
+                return DaggerRollout(learner, expert, self.settings.dagger_beta)
 
         self.policy_factory = policy_factory
         self._env = None
@@ -253,7 +260,13 @@ class Recorder:
             "score": rollout["score"],
             "stages": rollout["stages"],
         }
-        if not rollout["success"]:
+        if isinstance(self._policy, DaggerRollout):  # a learner's failures are kept: DAgger's data
+            record.update(
+                success=rollout["success"],
+                learner_steps=self._policy.learner_steps,
+                oracle_steps=self._policy.oracle_steps,
+            )
+        elif not rollout["success"]:
             drop_episode(dataset)
             self.journal.append({**record, "status": "failed", "reason": rollout["reason"]})
             return {**record, "status": "failed"}
@@ -271,16 +284,33 @@ class Recorder:
         what the env executed (DART; the stored actions are the policy's own)."""
         made = {"policy": getattr(self._policy, "name", type(self._policy).__name__)}
         noise, correlation = self.settings.action_noise_deg, self.settings.action_noise_correlation_s
+        if isinstance(self._policy, DaggerRollout):
+            made["labels"] = f"{type(self._policy.oracle).__name__} (the oracle of every visited state)"
+            made["executed"] = f"the learner's action, the oracle's with probability {self._policy.beta:g} (DAgger)"
+            if self.settings.dagger_policy is not None:
+                made["learner_recipe"] = self._dagger_recipe()
         if noise:
-            made["executed"] = f"policy action + N(0, {noise:g} deg) per arm joint (DART)"
+            made["executed"] = made.get("executed", "policy action") + f" + N(0, {noise:g} deg) per arm joint (DART)"
             if correlation:
                 made["executed"] += f", Ornstein-Uhlenbeck with a {correlation:g} s correlation time"
         return made
+
+    def _dagger_recipe(self) -> dict:
+        """The DAgger learner's recipe: its name, file and identity (sha256 of the file and checkpoint)."""
+        from evla_sim.policies.recipes import load_recipe
+
+        recipe = load_recipe(self.settings.dagger_policy)
+        return {"name": recipe.name, "path": recipe.path, "sha256": recipe.sha256}
 
     def _rollout(self, env, dataset, seed: int, options: dict) -> dict:
         """One episode through :func:`evla_sim.rollout.run_episode`, its frames added to ``dataset``."""
         writer = FrameWriter(dataset)
         noise = self.settings.action_noise_deg
+        execute = ActionNoise.for_episode(noise, seed, self.settings.action_noise_correlation_s) if noise else None
+        if isinstance(self._policy, DaggerRollout):
+            self._policy.start_episode(seed)
+            acted, noisy = self._policy.execute, execute
+            execute = acted if noisy is None else (lambda label: noisy(acted(label)))
         outcome = run_episode(
             env,
             self._policy,
@@ -289,7 +319,7 @@ class Recorder:
             observers=[writer],
             event_frame=self.settings.event_frame,
             done_grace_steps=GRACE_STEPS_AFTER_EXPERT_DONE,
-            execute=ActionNoise.for_episode(noise, seed, self.settings.action_noise_correlation_s) if noise else None,
+            execute=execute,
         )
         return {
             "success": outcome.is_success,

@@ -7,6 +7,7 @@ import json
 import math
 from dataclasses import dataclass, field
 
+from evla_sim.data.dagger import check_beta
 from evla_sim.data.plan import EpisodeSlot
 from evla_sim.events.spec import EventFrameSpec
 from evla_sim.experts.build import check_expert_kind
@@ -41,6 +42,12 @@ class RecordingSettings:
             persists for about that long (:class:`evla_sim.data.dart.ActionNoise`).
         expert: the scripted expert that acts and labels (``evla_sim.experts.EXPERT_KINDS``):
             ``"timed"`` (the default) or ``"markovian"``.
+        dagger_policy: DAgger (:mod:`evla_sim.data.dagger`): the recipe name (or file) of the
+            learned policy that drives the arm, every visited state labelled by the expert,
+            which must then be ``"markovian"``; every episode is kept, succeeded or not.
+            None (the default): the expert acts.
+        dagger_beta: with ``dagger_policy``, the probability (0 to 1) that a step executes the
+            expert's action instead of the learner's (DAgger's mixture); default 0.
     """
 
     width: int = 346
@@ -56,6 +63,8 @@ class RecordingSettings:
     action_noise_deg: float = 0.0
     action_noise_correlation_s: float = 0.0
     expert: str = "timed"
+    dagger_policy: str | None = None
+    dagger_beta: float = 0.0
 
     def __post_init__(self):
         if self.max_episode_steps is not None and (
@@ -95,6 +104,17 @@ class RecordingSettings:
                 "(the noise it correlates)"
             )
         check_expert_kind(self.expert)
+        object.__setattr__(self, "dagger_beta", check_beta(self.dagger_beta))
+        if self.dagger_policy is not None:
+            if not isinstance(self.dagger_policy, str) or not self.dagger_policy:
+                raise ValueError(f"dagger_policy must be a policy recipe name or file; got {self.dagger_policy!r}")
+            if self.expert != "markovian":
+                raise ValueError(
+                    f"dagger_policy={self.dagger_policy!r} needs expert='markovian' (the oracle that labels the "
+                    f"states the policy visits); got expert={self.expert!r}"
+                )
+        elif self.dagger_beta:
+            raise ValueError(f"dagger_beta={self.dagger_beta!r} needs a dagger_policy (the learner it mixes with)")
         if not isinstance(self.event_frame, EventFrameSpec):
             raise ValueError(f"event_frame must be an EventFrameSpec; got {self.event_frame!r}")
         object.__setattr__(self, "event_frame", self.event_frame.resolve(self.bayer))  # what is stored
@@ -115,6 +135,8 @@ class RecordingSettings:
                 del d[name]
         if d["expert"] == "timed":
             del d["expert"]
+        if d["dagger_policy"] is None:
+            del d["dagger_policy"], d["dagger_beta"]
         return json.loads(json.dumps(d))
 
     @classmethod
