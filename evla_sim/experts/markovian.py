@@ -242,15 +242,19 @@ class MarkovianExpert:
         off_xy = float(np.hypot(*(tcp[:2] - pos[:2])))
         in_jaws = off_xy <= 2 * t.at_goal_xy_m and abs(tcp[2] - pos[2]) <= 2 * t.at_goal_z_m
         if grip < p.gripper_open_rad - t.open_tol_rad:
-            if in_jaws and grip_vel <= t.still_rad_s and (grip > closed + t.closed_tol_rad or grip_vel < -t.still_rad_s):
+            if (
+                in_jaws
+                and grip_vel <= t.still_rad_s
+                and (grip > closed + t.closed_tol_rad or grip_vel < -t.still_rad_s)
+            ):
                 return "close", self._hold(closed)
             return "retry", self._cartesian(self._above(tcp, max(tcp[2], pre[2])), t.slow_lead_m, p.gripper_open_rad)
         if in_jaws:
             return "close", self._hold(closed)
         below_pre = tcp[2] < pre[2] - t.at_goal_z_m
-        if self._wrist_turned(rot) and tcp[2] <= pre[2] + t.at_goal_z_m:
-            if off_xy <= t.at_goal_xy_m or (below_pre and off_xy <= t.above_xy_m):
-                return "descend", self._cartesian(pos, t.slow_lead_m, p.gripper_open_rad, rot)
+        started = off_xy <= t.at_goal_xy_m or (below_pre and off_xy <= t.above_xy_m)
+        if started and self._wrist_turned(rot) and tcp[2] <= pre[2] + t.at_goal_z_m:
+            return "descend", self._cartesian(pos, t.slow_lead_m, p.gripper_open_rad, rot)
         if off_xy <= t.above_xy_m and abs(tcp[2] - pre[2]) <= 2 * t.at_goal_z_m:
             return "align", self._cartesian(pre, t.slow_lead_m, p.gripper_open_rad, rot)
         if tcp[2] < pre[2] - t.travel_clearance_m:

@@ -44,7 +44,7 @@ def _finish(env, expert, obs=None, steps=600):
         if prev is not None:
             jump = np.maximum(jump, np.abs(action - prev))
         prev = action
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, _, terminated, truncated, _ = env.step(action)
         if terminated:
             return True, jump
         if truncated:

@@ -1,0 +1,105 @@
+"""Train a probe of the study's image-only policy and adapter on other data: image only (4000
+steps), then the adapter's Event and Joint stages from it (1500 steps each), with exactly the
+study's configs (``evla_sim.bench.paper.study``: the CNN with the 4-px shift, 20 of 40 actions
+executed, the progressive schedule). Each stage exports to ``runs/exp/policies/checkpoints/``
+and writes its recipe to ``runs/exp/policies/`` (score it with
+``EVLA_POLICY_PATH=runs/exp/policies evla-bench run --policy NAME ...``). A stage whose export
+exists is skipped, so a killed chain resumes where it stopped.
+
+    python benchmarks/train_probe_chain.py --suffix 200lux_dart --dataset data/pickplace-200lux-dart
+    python benchmarks/train_probe_chain.py --suffix 200lux_dart --dataset data/... --only image
+
+Policies: ``image_only_<suffix>``, ``adapter_<suffix>_events``, ``adapter_<suffix>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from evla_sim.bench.paper.study import CNN, EVENT_STAGE, JOINT_STAGE, REPLAN, STAGE_STEPS
+
+ROOT = Path(__file__).resolve().parent.parent
+EXP = ROOT / "runs" / "exp"
+RECIPES = EXP / "policies"
+ENTRY_POINT = "evla_sim.policies.evla.rollout_policy:make_evla_policy"
+
+
+def stages(suffix: str) -> list[dict]:
+    """The chain's stages: name, fusion, steps, config, the stage it starts from."""
+    image, events, joint = f"image_only_{suffix}", f"adapter_{suffix}_events", f"adapter_{suffix}"
+    return [
+        {"name": image, "fusion": "image", "steps": 4000, "config": {**REPLAN, **CNN}, "init": None},
+        {
+            "name": events,
+            "fusion": "adapter",
+            "steps": STAGE_STEPS,
+            "config": {**REPLAN, **CNN, **EVENT_STAGE},
+            "init": image,
+        },
+        {
+            "name": joint,
+            "fusion": "adapter",
+            "steps": STAGE_STEPS,
+            "config": {**REPLAN, **CNN, **JOINT_STAGE},
+            "init": events,
+        },
+    ]
+
+
+def train(stage: dict, datasets: list[str], threads: int | None) -> None:
+    export = RECIPES / "checkpoints" / stage["name"]
+    if (export / "training.json").exists():
+        print(f"{stage['name']}: exported already, skipped", flush=True)
+        return
+    run = EXP / stage["name"]
+    run.mkdir(parents=True, exist_ok=True)
+    config = run / "config.json"
+    if not config.exists():
+        config.write_text(json.dumps(stage["config"]))
+    argv = [sys.executable, "-m", "evla_sim.train.cli", "--dataset", *datasets, "--out", str(run)]
+    argv += ["--steps", str(stage["steps"]), "--batch-size", "32", "--checkpoint-every", "500", "--no-progress"]
+    argv += ["--cache-dir", str(ROOT / "runs" / "cache"), "--export", str(export)]
+    if threads:
+        argv += ["--threads", str(threads)]
+    if any(run.glob("checkpoints/[0-9]*/training_state.pt")):
+        argv.append("--resume")  # the run's own config, seed and starting weights
+    else:
+        argv += ["--fusion", stage["fusion"], "--seed", "0", "--config-json", str(config)]
+        if stage["init"]:
+            argv += ["--init-from", str(RECIPES / "checkpoints" / stage["init"])]
+    print(" ".join(argv), flush=True)
+    subprocess.run(argv, check=True)
+    training = json.loads((export / "training.json").read_text())
+    recipe = {
+        "name": stage["name"],
+        "kind": "entry_point",
+        "description": f"probe: {stage['fusion']} on {', '.join(datasets)}, {stage['steps']} steps "
+        f"(benchmarks/train_probe_chain.py)",
+        "event_frame": training["config"].get("event_frame") if stage["fusion"] != "image" else None,
+        "checkpoint": f"checkpoints/{stage['name']}",
+        "entry_point": ENTRY_POINT,
+        "options": {"n_action_steps": REPLAN["n_action_steps"]},
+    }
+    (RECIPES / f"{stage['name']}.json").write_text(json.dumps(recipe, indent=2) + "\n")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--suffix", required=True, help="the policies' names end in it")
+    p.add_argument("--dataset", nargs="+", required=True, help="evla-record dataset folders")
+    p.add_argument("--only", choices=("image", "adapter"), default=None, help="image only, or the adapter stages")
+    p.add_argument("--threads", type=int, default=None, help="torch threads per training")
+    args = p.parse_args()
+    chain = stages(args.suffix)
+    chain = chain[:1] if args.only == "image" else chain[1:] if args.only == "adapter" else chain
+    RECIPES.mkdir(parents=True, exist_ok=True)
+    for stage in chain:
+        train(stage, args.dataset, args.threads)
+
+
+if __name__ == "__main__":
+    main()
