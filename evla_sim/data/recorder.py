@@ -60,7 +60,7 @@ from evla_sim.data.metadata import (
 from evla_sim.data.plan import EpisodeSlot
 from evla_sim.data.report import RecordingReport, TaskTally, dataset_bytes
 from evla_sim.data.settings import RecordingSettings
-from evla_sim.data.writer import FrameWriter, drop_episode, import_lerobot_dataset, scheduling_kept
+from evla_sim.data.writer import FrameWriter, drop_episode, import_lerobot_dataset, scheduling_kept, video_backend
 from evla_sim.records import ResultsFile, write_atomic
 from evla_sim.rollout import run_episode
 
@@ -152,6 +152,7 @@ class Recorder:
             robot_type=ROBOT_TYPE,
             use_videos=True,
             image_writer_threads=self.image_writer_threads,
+            video_backend=video_backend(),
         )
         self.state_dir.mkdir(parents=True, exist_ok=True)
         self._metadata = recording_metadata(self.settings, self.repo_id)
@@ -348,7 +349,10 @@ class Recorder:
     def _writable_dataset(self):
         if self._dataset is None:
             self._dataset = import_lerobot_dataset().resume(
-                self.repo_id, root=self.root, image_writer_threads=self.image_writer_threads
+                self.repo_id,
+                root=self.root,
+                image_writer_threads=self.image_writer_threads,
+                video_backend=video_backend(),
             )
         return self._dataset
 

@@ -27,6 +27,19 @@ def import_lerobot_dataset():
     return LeRobotDataset
 
 
+def video_backend() -> str:
+    """The video decoder LeRobot should use here: ``"torchcodec"`` where it loads, else
+    ``"pyav"``. LeRobot makes the same choice when given none
+    (``lerobot.utils.import_utils.get_safe_default_video_backend``), but logs torchcodec's whole
+    loading traceback (several screens) every time it is unavailable, as on a machine without
+    FFmpeg's shared libraries; passing the choice avoids that. Decoding is exact with either."""
+    try:
+        import torchcodec  # noqa: F401
+    except (ImportError, OSError, RuntimeError):
+        return "pyav"
+    return "torchcodec"
+
+
 def quiet_lerobot_output() -> None:
     """Keep a terminal for the recorder's own progress bar: no SVT-AV1 banner per video, no HF
     ``datasets`` bar per episode. Call before ``datasets`` is imported: LeRobot re-enables those

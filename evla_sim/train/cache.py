@@ -57,6 +57,7 @@ from evla_sim.data.event_files import EventStore
 from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, IMAGE_KEY, STATE_KEY
 from evla_sim.data.integrity import DatasetError, dataset_problems
 from evla_sim.data.metadata import metadata_path
+from evla_sim.data.writer import video_backend
 from evla_sim.events.spec import EventFrameBuilder, EventFrameSpec
 from evla_sim.policies.evla.configuration_evla import DARK_IMAGE_KEY, EVENT_FRAME_KEY, OVERLAY_KEY, EvlaConfig
 from evla_sim.policies.evla.processor_evla import observation_to_model_frames
@@ -125,7 +126,7 @@ def open_dataset(root: Path, recording: dict):
     has checked and whose ``recording.json`` it returned as ``recording``."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    return LeRobotDataset(recording.get("repo_id", "evla-sim/local"), root=root)
+    return LeRobotDataset(recording.get("repo_id", "evla-sim/local"), root=root, video_backend=video_backend())
 
 
 @dataclass

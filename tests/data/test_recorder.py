@@ -418,3 +418,21 @@ def test_dart_noise_is_refused_unless_finite_and_not_negative():
     assert RecordingSettings.from_dict(correlated.to_dict()) == correlated
     with pytest.raises(ValueError, match="device_seed must be an integer >= 0; got 1.5"):
         RecordingSettings(device_seed=1.5)
+
+
+def test_evla_sim_opens_its_datasets_without_the_torchcodec_traceback(recorded, caplog):
+    """Given no decoder, LeRobot logs torchcodec's whole loading traceback wherever torchcodec
+    does not load (no FFmpeg libraries); evla-sim passes the choice itself, so reading a dataset
+    for training logs none, and the frames decode."""
+    import logging
+
+    from evla_sim.data.writer import video_backend
+    from evla_sim.train.cache import open_dataset, read_recording
+
+    root = recorded[0]
+    with caplog.at_level(logging.WARNING):
+        ds = open_dataset(root, read_recording(root))
+        image = ds[0][IMAGE_KEY]
+    assert not [r for r in caplog.records if "torchcodec" in r.getMessage()]
+    assert ds._video_backend == video_backend() in ("torchcodec", "pyav")
+    assert image.shape[0] == 3 and float(image.max()) > 0
