@@ -1,6 +1,7 @@
 """Success rate of the scripted Pick-Place expert, physics only (no rendering).
 
-Runs the scripted expert of `tasks/pick_place.json` (`evla_sim.experts.expert_from_spec`) on the
+Runs the scripted expert (`--expert timed`, the default, or `markovian`) of
+`tasks/pick_place.json` (`evla_sim.experts.expert_from_spec`) on the
 task's 10 fixed configurations and on `--seeds` random spawns (cube xy and yaw drawn from the
 task's spawn region with `numpy.random.default_rng(seed)`, one Generator per seed), at 30 Hz
 control with the env's physics step (`evla_sim.sim.timing`: 17 steps of 1/510 s per control
@@ -12,6 +13,7 @@ held between both finger pads.
 Usage:
     PYTHONPATH=. python benchmarks/expert_physics_success.py [--seeds 50] [--first-seed 0]
         [--recovery]   # also start each random episode from a random arm pose near home
+        [--expert markovian]
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import mujoco
 import numpy as np
 
 from evla_sim.envs.task_spec import TaskSpec, load_task_spec
-from evla_sim.experts import expert_from_spec
+from evla_sim.experts import EXPERT_KINDS, expert_from_spec
 from evla_sim.robot import CONTROL_HZ
 from evla_sim.sim import scene, so100, stages
 from evla_sim.sim.poses import sample_arm_pose
@@ -51,7 +53,7 @@ def build_model(spec: TaskSpec, cube_xy, cube_yaw: float, color: str) -> mujoco.
     )
 
 
-def run_episode(spec: TaskSpec, cube_xy, cube_yaw, color: str, arm_q=None) -> dict:
+def run_episode(spec: TaskSpec, cube_xy, cube_yaw, color: str, arm_q=None, kind: str = "timed") -> dict:
     """One physics-only episode; returns success, picked and time to success (s)."""
     h = spec.table_height_m
     model = build_model(spec, cube_xy, cube_yaw, color)
@@ -67,7 +69,7 @@ def run_episode(spec: TaskSpec, cube_xy, cube_yaw, color: str, arm_q=None) -> di
     for _ in range(50):  # settle at the initial pose
         mujoco.mj_step(model, data)
     cube, cup = spec.objects[0].name, spec.cups[0].name
-    expert = expert_from_spec(model, data, spec)
+    expert = expert_from_spec(model, data, spec, kind=kind)
     min_lift_m = expert.jobs[0].min_lift_m
     picked = False
     n_steps = int(spec.time_limit_s * CONTROL_HZ)
@@ -112,6 +114,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=50, help="number of random episodes")
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--recovery", action="store_true", help="random episodes start from a random arm pose")
+    parser.add_argument("--expert", choices=EXPERT_KINDS, default="timed", help="the scripted expert")
     args = parser.parse_args()
 
     spec = load_task_spec("pick_place.json")
@@ -119,13 +122,14 @@ def main() -> None:
     print(
         f"mujoco {mujoco.__version__}, numpy {np.__version__}, python {platform.python_version()},"
         f" {platform.machine()}; task {spec.task} v{spec.version};"
-        f" {SUBSTEPS_PER_CONTROL} physics steps of {PHYSICS_DT_S * 1e3:.3f} ms per control step"
+        f" {SUBSTEPS_PER_CONTROL} physics steps of {PHYSICS_DT_S * 1e3:.3f} ms per control step;"
+        f" the {args.expert} expert"
     )
     t0 = time.perf_counter()
     fixed = []
     for cfg in spec.fixed_configurations:
         p = cfg.objects[cube.name]
-        r = run_episode(spec, p.xy_m, p.yaw_rad, p.color)
+        r = run_episode(spec, p.xy_m, p.yaw_rad, p.color, kind=args.expert)
         fixed.append(r)
         print(f"  fixed {cfg.id}: {r}")
     print(summarize("fixed configurations", fixed))
@@ -141,7 +145,7 @@ def main() -> None:
         if args.recovery:
             probe = scene.pick_place_scene(color, cube.size_m, spec.cups[0].xy_m, xy, yaw)
             arm_q = sample_arm_pose(probe, rng)
-        r = run_episode(spec, xy, yaw, color, arm_q)
+        r = run_episode(spec, xy, yaw, color, arm_q, args.expert)
         rand.append(r)
         if not r["success"]:
             print(f"  seed {seed} failed: cube xy {np.round(xy, 3)}, yaw {yaw:.2f}: {r}")
