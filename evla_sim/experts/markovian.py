@@ -45,13 +45,13 @@ from evla_sim.values import finite_number
 class TrackingParams:
     """How the Markovian expert moves and when it counts a goal reached (m, rad, rad/s)."""
 
-    joint_lead_rad: float = 0.15
+    joint_lead_rad: float = 0.08
     """Largest lead of a servo target over its joint in joint-space moves (rad)."""
-    fast_lead_m: float = 0.025
+    fast_lead_m: float = 0.012
     """Largest lead of the tcp target over the tcp in free-space moves (m)."""
-    slow_lead_m: float = 0.010
+    slow_lead_m: float = 0.005
     """Largest lead near the cube and the target: descend, lift, lower (m)."""
-    grip_lead_rad: float = 0.35
+    grip_lead_rad: float = 0.2
     """Largest lead of the gripper target over the gripper joint (rad)."""
     at_goal_xy_m: float = 0.004
     """The tcp counts as at a goal within this distance horizontally (m)."""
@@ -69,8 +69,8 @@ class TrackingParams:
     """A gripper within this angle of its closed target, with no cube between its pads, missed (rad)."""
     home_tol_rad: float = 0.03
     """The arm counts as home within this angle at every joint (rad)."""
-    max_target_step_rad: float = 0.06
-    """Largest change of any servo target from one control step to the next (rad; 1.8 rad/s
+    max_target_step_rad: float = 0.04
+    """Largest change of any servo target from one control step to the next (rad; 1.2 rad/s
     at 30 Hz): the targets move smoothly even where the phase changes."""
     travel_clearance_m: float = 0.02
     """Below the pre-grasp height by more than this, away from the cube, the tcp rises
@@ -205,33 +205,49 @@ class MarkovianExpert:
           (``rise``); elsewhere, go there in joint space with the wrist at home (``approach``).
         """
         p, t = self.params, self.tracking
-        carry_z = self.table_height_m + p.carry_height_m
-        tcp, grip = self._tcp(), float(self.data.qpos[self._qadr[5]])
+        tcp = self._tcp()
         pending = [i for i, j in enumerate(self.jobs) if not self._placed(j)]
         self.done = False
         if not pending:
             self.job = len(self.jobs)
-            if tcp[2] < carry_z - t.at_goal_z_m and self._over_a_cup(tcp[:2]):
-                return "retreat", self._cartesian(self._above(tcp, carry_z), t.slow_lead_m, p.gripper_open_rad)
+            if tcp[2] < self._carry_z() - t.at_goal_z_m and self._over_a_cup(tcp[:2]):
+                return "retreat", self._cartesian(self._above(tcp, self._carry_z()), t.slow_lead_m, p.gripper_open_rad)
             self.done = bool(np.all(np.abs(self._q() - self._home) <= t.home_tol_rad))
             return "home", self._joint_step(self._home[:5], self._home[5])
         self.job = pending[0]
         job = self.jobs[self.job]
-        grip_vel = float(self.data.qvel[self._dadr[5]])  # rad/s, < 0 closing
         closed = grasp.grip_closed_rad(self._halves[job.cube], p, self._limits[5, 0])
         if stages.cube_between_fingers(self.model, self.data, job.cube):
-            if grip_vel < -t.still_rad_s:
-                return "close", self._hold(closed)  # the jaw is still closing on the cube
-            release_z = self._release_height(job)
-            above = self._above_target(job, release_z)
-            off_xy = float(np.hypot(*(tcp[:2] - above[:2])))
-            if off_xy > t.above_xy_m:
-                if tcp[2] < carry_z - t.at_goal_z_m:
-                    return "lift", self._cartesian(self._above(tcp, carry_z), t.slow_lead_m, closed)
-                return "carry", self._cartesian(self._above_target(job, carry_z), t.fast_lead_m, closed)
-            if off_xy > t.at_goal_xy_m or abs(tcp[2] - release_z) > t.at_goal_z_m:
-                return "lower", self._cartesian(above, t.slow_lead_m, closed)
-            return "release", self._hold(p.gripper_open_rad)
+            return self._held_rules(job, tcp, closed)
+        return self._grasp_rules(job, tcp, closed)
+
+    def _carry_z(self) -> float:
+        return self.table_height_m + self.params.carry_height_m
+
+    def _grip_velocity(self) -> float:
+        """The gripper joint's speed (rad/s; < 0 closing)."""
+        return float(self.data.qvel[self._dadr[5]])
+
+    def _held_rules(self, job: PlaceJob, tcp: np.ndarray, closed: float) -> tuple[str, np.ndarray]:
+        """The rules while the job's cube is between both pads (see :meth:`decide`)."""
+        p, t = self.params, self.tracking
+        if self._grip_velocity() < -t.still_rad_s:
+            return "close", self._hold(closed)  # the jaw is still closing on the cube
+        release_z = self._release_height(job)
+        above = self._above_target(job, release_z)
+        off_xy = float(np.hypot(*(tcp[:2] - above[:2])))
+        if off_xy > t.above_xy_m:
+            if tcp[2] < self._carry_z() - t.at_goal_z_m:
+                return "lift", self._cartesian(self._above(tcp, self._carry_z()), t.slow_lead_m, closed)
+            return "carry", self._cartesian(self._above_target(job, self._carry_z()), t.fast_lead_m, closed)
+        if off_xy > t.at_goal_xy_m or abs(tcp[2] - release_z) > t.at_goal_z_m:
+            return "lower", self._cartesian(above, t.slow_lead_m, closed)
+        return "release", self._hold(p.gripper_open_rad)
+
+    def _grasp_rules(self, job: PlaceJob, tcp: np.ndarray, closed: float) -> tuple[str, np.ndarray]:
+        """The rules while the job's cube is not held (see :meth:`decide`)."""
+        p, t = self.params, self.tracking
+        carry_z = self._carry_z()
         low = tcp[2] < carry_z - t.at_goal_z_m
         released = self._over_target(job, self.data.body(job.cube).xpos[:2])
         if released or (low and (self._over_a_cup(tcp[:2]) or self._over_target(job, tcp[:2]))):
@@ -241,6 +257,7 @@ class MarkovianExpert:
         pre = pos + np.array([0.0, 0.0, p.approach_height_m])
         off_xy = float(np.hypot(*(tcp[:2] - pos[:2])))
         in_jaws = off_xy <= 2 * t.at_goal_xy_m and abs(tcp[2] - pos[2]) <= 2 * t.at_goal_z_m
+        grip, grip_vel = float(self.data.qpos[self._qadr[5]]), self._grip_velocity()
         if grip < p.gripper_open_rad - t.open_tol_rad:
             if (
                 in_jaws
