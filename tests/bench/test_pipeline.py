@@ -400,3 +400,23 @@ def test_the_break_point_interval_brackets_the_point_and_says_where_it_is_open()
     blur = paper_comparison.below_half_interval(cells({100: 20, 300: 20, 1000: 0}), "ms")
     assert blur["range"] == [650.0, 650.0] and blur["note"] == "95 %: 650 ms"
     assert paper_comparison.below_half_interval(cells({75: 3})) is None
+
+
+def test_a_dataset_plan_passes_its_expert_and_noise_to_evla_record_and_defaults_keep_old_hashes(tmp_path):
+    """The committed datasets' plans hash as before the expert and noise-correlation fields
+    existed; a plan that sets them records with them (they reach evla-record's argv)."""
+    from evla_sim.bench.paper import study
+
+    plain = study.DatasetPlan("demos", (200.0,), 2)
+    assert set(plain.to_dict()) == {"name", "lux", "episodes_per_lux", "recovery", "recovery_lux", "task", "seed"}
+    dart = study.DatasetPlan(
+        "dart", (200.0,), 2, action_noise_deg=2.0, action_noise_correlation_s=0.5, expert="markovian"
+    )
+    pipeline = Pipeline(tmp_path, study.Study((dart,), (), ()), progress=False)
+    argv = pipeline._record_child(dart, "todo", None).argv
+    joined = " ".join(argv)
+    assert "--action-noise-deg 2 --action-noise-correlation-s 0.5 --expert markovian" in joined
+    from evla_sim.data.cli import _parser
+
+    args = _parser().parse_args(argv[3:])
+    assert (args.expert, args.action_noise_deg, args.action_noise_correlation_s) == ("markovian", 2.0, 0.5)
