@@ -133,9 +133,9 @@ def test_the_plugin_env_config_builds_the_features_and_kwargs():
     assert "pixels/wrist_events" not in EvlaEnvConfig(events=False).features
     with pytest.raises(ValueError, match="task must be one of"):
         EvlaEnvConfig(task="Pusht-v0")
-    # lerobot-eval cuts Pick-Place where evla-bench's study does, the other tasks at their limit
+    # lerobot-eval cuts each task where evla-bench's study does
     assert EvlaEnvConfig().gym_kwargs["max_episode_steps"] == 600
-    assert "max_episode_steps" not in cfg.gym_kwargs
+    assert cfg.gym_kwargs["max_episode_steps"] == 1200
     assert EvlaEnvConfig(episode_length=40).gym_kwargs["max_episode_steps"] == 40
     for bad in (0, -5, 2.5, True):
         with pytest.raises(ValueError, match=f"episode_length must be an integer >= 1 or None; got {bad!r}"):

@@ -23,11 +23,12 @@ ENVS = {
 TASK_IDS: tuple[str, ...] = tuple(ENVS)
 """The paper's three tasks, the ids every command defaults to."""
 
-STUDY_EPISODE_STEPS: dict[str, int] = {"EVLA/PickPlace-v0": 600}
-"""The study's episode cut per task (control steps; Pick-Place: 600 = 20 s, about 2.6 times the
-scripted expert's mean episode of ~230 steps), shorter than the registered time limit so that a
-stuck policy costs 20 s rather than 60: ``evla-bench pipeline``'s evaluations and
-``lerobot-eval --env.type=evla``'s default. Tasks without one run to their time limit."""
+STUDY_EPISODE_STEPS: dict[str, int] = {"EVLA/PickPlace-v0": 600, "EVLA/Sorting-v0": 1200, "EVLA/Stacking-v0": 600}
+"""The study's episode cut per task (control steps at 30 Hz), about 2.4 times the scripted
+expert's mean episode on the fixed configurations (Pick-Place: 600 = 20 s against ~250 steps;
+Sorting, two cubes: 1200 = 40 s against ~520; Stacking: 600 against ~245), shorter than the
+registered time limits (60, 90 and 60 s) so that a stuck policy costs less:
+``evla-bench pipeline``'s evaluations and ``lerobot-eval --env.type=evla``'s default."""
 
 
 def time_limit_s(task_file: str) -> float:

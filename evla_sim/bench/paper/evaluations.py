@@ -19,6 +19,8 @@ from dataclasses import asdict, dataclass, field
 from evla_sim.envs import STUDY_EPISODE_STEPS
 
 PICK_PLACE = "EVLA/PickPlace-v0"
+SORTING = "EVLA/Sorting-v0"
+STACKING = "EVLA/Stacking-v0"
 
 
 UNITS: dict[str, str] = {
@@ -103,6 +105,40 @@ _TAB1_LUX = (75, 40, 35, 30, 25, 20)
 _ADAPTER_TAB1 = (100, 100, 95, 90, 90, 90)
 _MIX_PAIRS = (("adapter", "image_only"), ("overlay", "image_only"), ("adapter", "overlay"))
 
+
+def _task_pairs(short: str) -> tuple[tuple[str, str], ...]:
+    """The paper's pairs for the policies of one task (``image_only_<short>`` ...)."""
+    return tuple((f"{a}_{short}", f"{b}_{short}") for a, b in _MIX_PAIRS)
+
+
+def _task_rows(short: str, image, overlay, adapter, expert: bool = True) -> dict:
+    """A table's rows for the policies of one task, with the paper's success % per level."""
+    rows = {
+        f"image_only_{short}": ("Image only", image),
+        f"overlay_{short}": ("Overlay", overlay),
+        f"adapter_{short}": ("Event adapter", adapter),
+    }
+    if expert:
+        rows["scripted_expert"] = ("(scripted expert: no paper row)", None)
+    return rows
+
+
+def _task_lowlight(task: str, short: str, label: str, image, overlay, adapter) -> EvaluationPlan:
+    """Tab. S5's half for one task: its own policies in its ``short`` preset at 75 .. 20 lux."""
+    return EvaluationPlan(
+        short,
+        short,
+        (f"image_only_{short}", f"overlay_{short}", f"adapter_{short}", "scripted_expert"),
+        max_episode_steps=STUDY_EPISODE_STEPS[task],
+        paper=PaperTable(
+            f"Tab. S5: {label} in low light (trained on 200/100/75/40 lux)",
+            _TAB1_LUX,
+            _task_rows(short, image, overlay, adapter),
+            comparisons=_task_pairs(short),
+        ),
+    )
+
+
 EVALUATIONS: tuple[EvaluationPlan, ...] = (
     EvaluationPlan(
         "lowlight",
@@ -162,6 +198,43 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
             comparisons=_MIX_PAIRS,
             unit="ms",
         ),
+    ),
+    # Tab. 3's Sorting columns: the Sorting policies (trained without blur) in the same sweep.
+    EvaluationPlan(
+        "blur_sorting",
+        "blur",
+        ("image_only_sorting", "overlay_sorting", "adapter_sorting"),
+        tasks=(SORTING,),
+        max_episode_steps=STUDY_EPISODE_STEPS[SORTING],
+        paper=PaperTable(
+            "Tab. 3: motion blur, Sorting (exposure 100-1000 ms at 200 lux x 10 ms of light; trained without blur)",
+            (100, 200, 300, 400, 500, 1000),
+            _task_rows(
+                "sorting",
+                (77.5, 75, 52.5, 32.5, 20, 5),
+                (95, 95, 72.5, 70, 55, 32.5),
+                (95, 85, 85, 72.5, 45, 32.5),
+                expert=False,
+            ),
+            comparisons=_task_pairs("sorting"),
+            unit="ms",
+        ),
+    ),
+    _task_lowlight(
+        SORTING,
+        "sorting",
+        "Sorting",
+        (100, 85, 62.5, 30, 0, 0),
+        (95, 80, 72.5, 70, 67.5, 50),
+        (97.5, 85, 82.5, 82.5, 80, 70),
+    ),
+    _task_lowlight(
+        STACKING,
+        "stacking",
+        "Stacking",
+        (60, 45, 35, 15, 0, 0),
+        (55, 60, 45, 40, 35, 30),
+        (60, 55, 50, 55, 45, 40),
     ),
     EvaluationPlan(
         "extreme",

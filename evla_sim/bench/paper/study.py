@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from evla_sim.bench.paper.evaluations import EVALUATIONS, PICK_PLACE, EvaluationPlan
+from evla_sim.bench.paper.evaluations import EVALUATIONS, PICK_PLACE, SORTING, STACKING, EvaluationPlan
 
 
 @dataclass(frozen=True)
@@ -90,6 +90,12 @@ class PolicyPlan:
 
 
 MIX, BRIGHT = "pickplace-100-40lux", "pickplace-200lux"
+TASK_MIXES: dict[str, tuple[str, str, int]] = {
+    SORTING: ("sorting", "Sorting", 56),
+    STACKING: ("stacking", "Stacking", 37),
+}
+"""Tab. S5's tasks: the short name of their datasets and policies, their label, and the paper's
+demonstrations per lux level (its supplementary's counts, as ``evla-record``'s defaults)."""
 
 DATASETS: tuple[DatasetPlan, ...] = (
     # The paper's Pick-Place mix (72 demonstrations at each of 200, 100, 75 and 40 lux and 20
@@ -97,6 +103,14 @@ DATASETS: tuple[DatasetPlan, ...] = (
     # alone is the training set of the out-of-distribution models (Tab. 2).
     DatasetPlan(BRIGHT, (200.0,), 72, recovery=20),
     DatasetPlan(MIX, (100.0, 75.0, 40.0), 72),
+) + tuple(
+    # Tab. S5 (and Tab. 3's Sorting columns): the same mix for Sorting and for Stacking.
+    plan
+    for task, (short, _, per_lux) in TASK_MIXES.items()
+    for plan in (
+        DatasetPlan(f"{short}-200lux", (200.0,), per_lux, recovery=20, task=task),
+        DatasetPlan(f"{short}-100-40lux", (100.0, 75.0, 40.0), per_lux, task=task),
+    )
 )
 
 _MIXED = (BRIGHT, MIX)
@@ -191,6 +205,27 @@ POLICIES: tuple[PolicyPlan, ...] = (
         ("voxel_grid", "3-bin voxel-grid"),
     )
 )
+
+
+def _task_policies(task: str) -> tuple[PolicyPlan, ...]:
+    """Tab. S5's policies of one task, trained on that task's mix alone (the small family reads
+    no instruction, so one policy per task): image only, the overlay and the adapter by the
+    progressive schedule, each as its Pick-Place counterpart."""
+    short, label, per_lux = TASK_MIXES[task]
+    datasets = (f"{short}-200lux", f"{short}-100-40lux")
+    text = f"{4 * per_lux + 20} scripted-expert {label} demonstrations at 200, 100, 75 and 40 lux (the paper's mix)"
+    return (
+        PolicyPlan(
+            f"image_only_{short}", datasets, "image", f"E-VLA image-only baseline, trained on {text}", {**REPLAN, **CNN}
+        ),
+        PolicyPlan(
+            f"overlay_{short}", datasets, "overlay", f"E-VLA parameter-free event overlay, trained on {text}", REPLAN
+        ),
+        *_adapter_stages(f"adapter_{short}", datasets, f"image_only_{short}", text),
+    )
+
+
+POLICIES += tuple(plan for task in TASK_MIXES for plan in _task_policies(task))
 
 
 @dataclass(frozen=True)

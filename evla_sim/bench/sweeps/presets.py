@@ -107,6 +107,15 @@ PRESETS: dict[str, Preset] = {
             ),
         ),
         Preset(
+            "sorting", "paper Tab. S5: Sorting, 75 .. 20 lux", _lux(75, 40, 35, 30, 25, 20), tasks=("EVLA/Sorting-v0",)
+        ),
+        Preset(
+            "stacking",
+            "paper Tab. S5: Stacking, 75 .. 20 lux",
+            _lux(75, 40, 35, 30, 25, 20),
+            tasks=("EVLA/Stacking-v0",),
+        ),
+        Preset(
             "competence",
             "closed-loop competence of the learned policies: their training light and the dark",
             _lux(200, 75, 25, 20),

@@ -52,8 +52,8 @@ class EvlaEnvConfig(EnvConfig):
     the newest 2000 events by default); ``width``, ``height`` (the camera, 346x260 by default);
     ``fixed_config`` (0..9: one of the task's fixed evaluation configurations at every reset;
     None: random spawns from the seed); ``episode_length`` (control steps; None: the study's cut,
-    :data:`evla_sim.envs.STUDY_EPISODE_STEPS`, 600 for Pick-Place as ``evla-bench`` scores it,
-    else the task's time limit).
+    :data:`evla_sim.envs.STUDY_EPISODE_STEPS` as ``evla-bench`` scores it: 600 for Pick-Place and
+    Stacking, 1200 for Sorting).
 
     ``lerobot-eval`` reports ``pc_success`` (``info["is_success"]``) and ``avg_sum_reward``: the
     env's reward is the step's gain in the paper's partial credit, so an episode's summed reward
