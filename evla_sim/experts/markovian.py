@@ -10,9 +10,13 @@ speeds, the tcp, the cubes and cups, the contacts) and decides:
 2. the phase, from observable conditions only: the cube held between both pads or not, the tcp
    within a tolerance of the phase's goal, the gripper open or closed, its jaw at rest;
 3. the action: a servo target a bounded step from where the arm *is* towards the phase's goal
-   (a "carrot"), so the arm moves at a capped speed and settles on the goal; the target moves
-   at most ``max_target_step_rad`` from the servos' present targets (``MjData.ctrl``, the last
-   action sent, part of the state), so it changes smoothly where the phase changes.
+   (a "carrot"), so the arm moves at a capped speed and settles on the goal. The bound grows
+   with the joints' present speed (``start_lead_rad + lead_per_speed_s * speed``, up to the
+   phase's lead), so a move starts gently and the target changes smoothly where the phase
+   changes. It reads the measured joints, never the last command (``MjData.ctrl``): the label
+   of a state does not depend on what was sent before, which a policy cannot observe (under
+   DART's noise or a DAgger learner's command, a label anchored to it would carry that noise or
+   that error).
 
 So the expert is also an oracle (DAgger, Ross et al., AISTATS 2011): called in any state,
 including one a learned policy drove the arm into, it returns the action it would take there,
@@ -69,9 +73,12 @@ class TrackingParams:
     """A gripper within this angle of its closed target, with no cube between its pads, missed (rad)."""
     home_tol_rad: float = 0.03
     """The arm counts as home within this angle at every joint (rad)."""
-    max_target_step_rad: float = 0.04
-    """Largest change of any servo target from one control step to the next (rad; 1.2 rad/s
-    at 30 Hz): the targets move smoothly even where the phase changes."""
+    start_lead_rad: float = 0.03
+    """The lead of a joint (or the gripper) at rest (rad): a move starts this gently."""
+    lead_per_speed_s: float = 0.15
+    """The lead grows by this much per rad/s of the joints' present speed (s): about the lead a
+    position servo of kp 50 N m/rad, critically damped, needs to hold that speed, and a margin
+    to speed up."""
     travel_clearance_m: float = 0.02
     """Below the pre-grasp height by more than this, away from the cube, the tcp rises
     straight up before it travels (m)."""
@@ -147,11 +154,7 @@ class MarkovianExpert:
         """The oracle: the action the expert takes in the state ``data`` holds now."""
         phase, q = self.decide()
         self.phase = phase
-        target = self._servo_targets(q)
-        last = self.data.ctrl[self._act]  # the servo targets now: the last action sent
-        step = self.tracking.max_target_step_rad
-        target = np.clip(last + np.clip(target - last, -step, step), self._limits[:, 0], self._limits[:, 1])
-        return so100.radians_to_lerobot(target, self._limits).astype(np.float32)
+        return so100.radians_to_lerobot(self._servo_targets(q), self._limits).astype(np.float32)
 
     # --- the state ---------------------------------------------------------------------------
     def _q(self) -> np.ndarray:
@@ -340,16 +343,20 @@ class MarkovianExpert:
         return self._bounded(self._q(), np.asarray(arm_goal, float), grip_goal)
 
     def _bounded(self, q_now: np.ndarray, arm_goal: np.ndarray, grip_goal: float) -> np.ndarray:
-        """Six joint goals: the arm at most ``joint_lead_rad`` from ``q_now`` (the step scaled
-        as a whole, so the path's direction is kept), the gripper at most ``grip_lead_rad``."""
+        """Six joint goals: the arm at most its lead from ``q_now`` (the step scaled as a whole,
+        so the path's direction is kept), the gripper at most its own; each lead grows with the
+        present speed from ``start_lead_rad`` up to ``joint_lead_rad`` / ``grip_lead_rad``."""
         t = self.tracking
+        speed = np.abs(self.data.qvel[self._dadr])
+        arm_lead = min(t.joint_lead_rad, t.start_lead_rad + t.lead_per_speed_s * float(np.max(speed[:5])))
+        grip_lead = min(t.grip_lead_rad, t.start_lead_rad + t.lead_per_speed_s * float(speed[5]))
         step = arm_goal - q_now[:5]
         largest = float(np.max(np.abs(step)))
-        if largest > t.joint_lead_rad:
-            step *= t.joint_lead_rad / largest
+        if largest > arm_lead:
+            step *= arm_lead / largest
         out = q_now.copy()
         out[:5] += step
-        out[5] = q_now[5] + float(np.clip(grip_goal - q_now[5], -t.grip_lead_rad, t.grip_lead_rad))
+        out[5] = q_now[5] + float(np.clip(grip_goal - q_now[5], -grip_lead, grip_lead))
         return out
 
     def _hold(self, grip_goal: float) -> np.ndarray:

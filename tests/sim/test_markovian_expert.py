@@ -17,8 +17,9 @@ from evla_sim.policies.recipes import load_recipe, make_policy
 from evla_sim.robot import CONTROL_DT_S
 
 SMALL = {"width": 86, "height": 64, "lux": 200}
-MAX_TARGET_STEP_UNITS = np.degrees(TrackingParams().max_target_step_rad)  # degrees per control step
-GRIPPER_UNITS_PER_RAD = 100.0 / (1.75 + 0.174)  # the gripper's range, 0-100 over its joint range
+TRACKING = TrackingParams()
+MAX_ARM_JUMP_DEG = 2 * np.degrees(TRACKING.joint_lead_rad)  # per control step: the lead, and the arm's own motion
+MAX_GRIPPER_JUMP = 2 * TRACKING.grip_lead_rad * 100.0 / (1.75 + 0.174)  # gripper units: 0-100 over its joint range
 
 
 @pytest.fixture(scope="module")
@@ -63,14 +64,14 @@ def test_it_solves_the_fixed_configurations_smoothly(envs, task, configs):
         expert = experts.for_env(env, kind="markovian")
         ok, jump = _finish(env, expert, obs)
         assert ok, f"{task} configuration {config}: not solved (last phase {expert.phase!r})"
-        # Targets move smoothly: at most max_target_step_rad per step (a degree of rounding slack).
-        assert np.all(jump[:5] <= MAX_TARGET_STEP_UNITS + 1e-3), (config, jump)
-        assert jump[5] <= GRIPPER_UNITS_PER_RAD * TrackingParams().max_target_step_rad + 1e-3, (config, jump)
+        # No target jumps by more than twice its largest lead from one step to the next.
+        assert np.all(jump[:5] <= MAX_ARM_JUMP_DEG) and jump[5] <= MAX_GRIPPER_JUMP, (config, jump)
 
 
 def test_its_action_is_a_function_of_the_state_alone(envs):
     """A fresh expert on a copy of the state gives the same action as the one that drove the
-    arm there: no plan, timer or counter."""
+    arm there: no plan, timer or counter; and not the last command either (MjData.ctrl), which
+    a policy cannot observe."""
     env = envs("EVLA/PickPlace-v0")
     obs, _ = env.reset(seed=0, options={"config": 4})
     base = env.unwrapped
@@ -80,9 +81,9 @@ def test_its_action_is_a_function_of_the_state_alone(envs):
         action = expert(obs)
         phases.add(expert.phase)
         if step % 7 == 0:
-            twin = MarkovianExpert(
-                base.model, copy.copy(base.data), expert.jobs, table_height_m=expert.table_height_m
-            ).action()
+            state = copy.copy(base.data)
+            state.ctrl[:] = 0.0  # another last command
+            twin = MarkovianExpert(base.model, state, expert.jobs, table_height_m=expert.table_height_m).action()
             np.testing.assert_array_equal(twin, action, err_msg=f"step {step}, phase {expert.phase}")
         obs, _, terminated, _, _ = env.step(action)
         if terminated:
