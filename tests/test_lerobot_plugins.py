@@ -206,7 +206,7 @@ def test_lerobot_train_trains_the_small_family_on_an_evla_dataset(dataset, tmp_p
     tiny = ["--policy.vit_dim=32", "--policy.vit_depth=2", "--policy.vit_heads=2", "--policy.head_hidden_dim=32"]
     ckpt = _lerobot_train(dataset, tmp_path / "train", ["--policy.type=evla", "--policy.fusion=adapter", *tiny])
     config = json.loads((ckpt / "config.json").read_text())
-    assert config["type"] == "evla" and "observation.events_index" not in config["input_features"]
+    assert config["type"] == "evla" and not {"events_index", "observation.events_index"} & set(config["input_features"])
     recipe, outcome = _score_with_evla_bench(ckpt)
     assert recipe.event_frame is not None and outcome.steps == 2
 

@@ -25,7 +25,7 @@ from evla_sim.data.attach_events import edited_dataset_hint
 from evla_sim.data.event_files import read_episode_events
 from evla_sim.data.features import IMAGE_KEY
 from evla_sim.data.integrity import dataset_problems
-from evla_sim.data.metadata import RecordingError, metadata_path
+from evla_sim.data.metadata import RecordingError, format_problem, metadata_path
 from evla_sim.data.writer import import_lerobot_dataset
 from evla_sim.robot import step_time_us
 
@@ -70,6 +70,9 @@ def export_episode_aedat4(root: str | Path, episode: int, out: str | Path) -> Ex
     if problems:
         raise RecordingError(f"{root} is damaged: " + "; ".join(problems))
     meta = json.loads(meta_file.read_text())
+    problem = format_problem(root, meta)
+    if problem:
+        raise RecordingError(problem)
     info = json.loads((root / "meta" / "info.json").read_text())
     total = int(info["total_episodes"])
     if isinstance(episode, bool) or not isinstance(episode, int) or not 0 <= episode < total:

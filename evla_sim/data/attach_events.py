@@ -7,7 +7,7 @@ the raw-event side files (``events/``, :mod:`evla_sim.data.event_files`) and ``m
 edited dataset, the source episode it was copied from, by its exact ``observation.state`` and
 ``action`` columns (float32, the recorded values), and copies that episode's event file and
 journal record under the new index, and the source's ``recording.json``. The per-frame
-``observation.events_index`` column, which points into the event file, travels with the frames
+``events_index`` column, which points into the event file, travels with the frames
 through LeRobot's tools, so it stays valid.
 """
 
@@ -24,7 +24,7 @@ from evla_sim.data.commit import STATE_DIR
 from evla_sim.data.event_files import episode_events_path
 from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, STATE_KEY
 from evla_sim.data.integrity import DatasetError, dataset_problems
-from evla_sim.data.metadata import metadata_path
+from evla_sim.data.metadata import format_problem, metadata_path
 from evla_sim.records import ResultsFile, write_atomic
 
 ATTACH_COMMAND = "evla-record attach-events --dataset {edited} --source {source}"
@@ -61,7 +61,11 @@ def _check_source(source: Path) -> dict:
     problems = dataset_problems(source)
     if problems:
         raise DatasetError(f"--source {source} is damaged: " + "; ".join(problems))
-    return json.loads(metadata_path(source).read_text())
+    stored = json.loads(metadata_path(source).read_text())
+    problem = format_problem(source, stored)
+    if problem:
+        raise DatasetError(f"--source {problem}")
+    return stored
 
 
 def attach_events(edited: str | Path, sources: list[str | Path]) -> int:

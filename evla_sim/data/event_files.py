@@ -4,7 +4,7 @@ LeRobot has no variable-length feature, so each episode's events live in
 ``ROOT/events/chunk-CCC/episode_EEEEEE.npy``: a NumPy array of
 :data:`~evla_sim.events.EVENT_DTYPE` (x, y uint16 pixels; t int64 microseconds since the
 episode's reset; p int8 +1/-1), sorted by time. Frame ``i`` of the episode stores
-``observation.events_index = [start, stop)``: the events of the control step that ended at that
+``events_index = [start, stop)``: the events of the control step that ended at that
 frame. ``.npy`` keeps them exact and lets a loader memory-map one episode and slice it.
 
 LeRobot's own dataset edit and merge tools do not know about these files;
@@ -83,7 +83,7 @@ class EventStore:
 
     def for_item(self, item) -> np.ndarray:
         """The events of a dataset item's control step (a dict with ``episode_index`` and
-        ``observation.events_index``, e.g. ``dataset[i]``)."""
+        ``events_index``, e.g. ``dataset[i]``)."""
         episode, start, stop = self._start_stop(item)
         return np.array(self.episode(episode)[start:stop])
 

@@ -6,9 +6,11 @@ A frame (one 30 Hz control step) holds what the policy saw and what it did:
 * ``observation.images.wrist_events``: the event representation at the frame's time (by default
   the paper's count frame over the newest 2000 events, Eq. 3), (H, W, 3) uint8, stored as PNG
   images: lossless, since a lossy video codec smears sparse event frames;
-* ``observation.events_index``: int64 ``[start, stop)`` into the episode's raw-event side file
-  (see :mod:`evla_sim.data.event_files`): the events of the control step that ended at this
-  frame, so ``events[:stop]`` is everything the camera had produced by then;
+* ``events_index``: int64 ``[start, stop)`` into the episode's raw-event side file (see
+  :mod:`evla_sim.data.event_files`): the events of the control step that ended at this frame, so
+  ``events[:stop]`` is everything the camera had produced by then. Bookkeeping, not an
+  observation: outside ``observation.*``, so LeRobot's policies do not take it as a state input
+  (dataset format 3; format 2 named it ``observation.events_index``);
 * ``observation.state``: float32 (6,) measured joint positions, ``action``: float32 (6,) joint
   targets, both in LeRobot SO100 units (arm joints in degrees about mid-range, gripper 0-100)
   with LeRobot's names (``shoulder_pan.pos`` ... ``gripper.pos``), so sim and real data mix;

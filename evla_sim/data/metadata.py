@@ -12,9 +12,11 @@ from evla_sim.data.features import ACTION_KEY, EVENT_FRAME_KEY, EVENTS_INDEX_KEY
 from evla_sim.data.settings import RecordingSettings
 from evla_sim.records import ResultsFile
 
-FORMAT_VERSION = 2
-"""2: the event frame is one ``EventFrameSpec`` (``settings.event_frame``); the sensor entry is
-the configuration the env used."""
+FORMAT_VERSION = 3
+"""The evla-sim dataset format: 3, the per-frame event index is ``events_index``, outside
+``observation.*`` (format 2 named it ``observation.events_index``, which stock LeRobot policies
+took as a state input); since 2, the event frame is one ``EventFrameSpec``
+(``settings.event_frame``) and the sensor entry is the configuration the env used."""
 
 
 class RecordingError(ValueError):
@@ -67,6 +69,25 @@ def check_new_root(root: Path) -> None:
         raise RecordingError(f"cannot create the output folder {root}: {err.strerror or err}") from None
 
 
+def format_problem(root: Path, stored: dict) -> str | None:
+    """Why the dataset at ``root`` (its ``recording.json`` ``stored``) cannot be read by this
+    evla-sim, naming its format and how to re-record it; None when it is of this format."""
+    version = stored.get("format_version")
+    if version == FORMAT_VERSION:
+        return None
+    why = (
+        " (format 3 moved the per-frame event index out of observation.*, where stock LeRobot policies took it "
+        "as a state input)"
+        if isinstance(version, int) and version < 3
+        else ""
+    )
+    return (
+        f"{root} is evla-sim dataset format {version}; this evla-sim reads format {FORMAT_VERSION}{why}. "
+        "Re-record it: `evla-bench pipeline --stage record` for the study's datasets, or `evla-record --out NEW "
+        "...` with the settings in its meta/evla_sim/recording.json"
+    )
+
+
 def load_for_resume(root: Path, settings: RecordingSettings) -> dict:
     """The stored metadata of the dataset at ``root``, after checking that it can be resumed with
     ``settings`` (its format version and every setting the same; the error names each that
@@ -80,11 +101,9 @@ def load_for_resume(root: Path, settings: RecordingSettings) -> dict:
         )
         raise RecordingError(f"cannot resume: {root} {what}")
     stored = json.loads(meta.read_text())
-    if stored.get("format_version") != FORMAT_VERSION:
-        raise RecordingError(
-            f"{root} was written by evla-sim dataset format {stored.get('format_version')}, "
-            f"this is format {FORMAT_VERSION}"
-        )
+    problem = format_problem(root, stored)
+    if problem:
+        raise RecordingError(f"cannot resume: {problem}")
     mine, theirs = _flat(settings.to_dict()), _flat(stored["settings"])
     differ = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
     if differ:

@@ -10,27 +10,51 @@ the policy's input features by name: ``observation.images.wrist`` (the APS frame
 ``observation.images.wrist_events`` (the event frame of the checkpoint's ``event_frame`` spec,
 else :class:`~evla_sim.events.EventFrameSpec`'s default), ``observation.state`` and the task
 string, frames resized to each feature's shape.
+
+A stock policy trained on an evla-sim dataset of format 2 reads ``observation.events_index``
+(LeRobot made that per-frame index into the raw-event file a state input; format 3 stores it
+outside ``observation.*``). It is bookkeeping, which no env provides and no stock policy's model
+uses (ACT and Diffusion take only ``observation.state`` as the robot state): the policy is scored
+without it, and :attr:`LeRobotRolloutPolicy.notes` and the log say so.
 """
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
 
 from evla_sim.events.spec import EventFrameSpec
-from evla_sim.features import EVENT_FRAME_KEY, IMAGE_KEY, OBSERVATION_FIELD, STATE_KEY
+from evla_sim.features import EVENT_FRAME_KEY, IMAGE_KEY, LEGACY_EVENTS_INDEX_KEY, OBSERVATION_FIELD, STATE_KEY
 from evla_sim.policies.families import FAMILIES, load_factory
 from evla_sim.policies.lerobot_checkpoint import checkpoint_config, load_lerobot_checkpoint
 
+BOOKKEEPING_INPUTS = (LEGACY_EVENTS_INDEX_KEY,)
+"""Inputs that a policy trained on an older evla-sim dataset took from its bookkeeping columns:
+dropped from the policy's inputs, with a note (module docstring)."""
+
+log = logging.getLogger(__name__)
+
 
 class LeRobotRolloutPolicy:
-    """A generic LeRobot policy as an :class:`evla_sim.rollout.Policy` (module docstring)."""
+    """A generic LeRobot policy as an :class:`evla_sim.rollout.Policy` (module docstring).
+    ``notes``: what was changed to score it (the bookkeeping inputs dropped)."""
 
     done = False
 
     def __init__(self, policy, preprocessor, postprocessor, event_frame: EventFrameSpec | None):
         features = policy.config.input_features
+        self.notes: list[str] = []
+        dropped = [k for k in features if k in BOOKKEEPING_INPUTS]
+        if dropped:
+            features = {k: v for k, v in features.items() if k not in dropped}
+            policy.config.input_features = features
+            self.notes.append(
+                f"dropped the input(s) {dropped}: an older evla-sim dataset's bookkeeping, which LeRobot made a "
+                "state input of this policy; no env provides it and the policy's model does not use it"
+            )
+            log.warning("scoring %s: %s", type(policy).__name__, self.notes[-1])
         unknown = sorted(set(features) - {IMAGE_KEY, EVENT_FRAME_KEY, STATE_KEY})
         if unknown:
             raise ValueError(

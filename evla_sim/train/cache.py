@@ -56,7 +56,7 @@ from evla_sim.data.attach_events import edited_dataset_hint
 from evla_sim.data.event_files import EventStore
 from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, IMAGE_KEY, STATE_KEY
 from evla_sim.data.integrity import DatasetError, dataset_problems
-from evla_sim.data.metadata import metadata_path
+from evla_sim.data.metadata import format_problem, metadata_path
 from evla_sim.data.writer import video_backend
 from evla_sim.events.spec import EventFrameBuilder, EventFrameSpec
 from evla_sim.policies.evla.configuration_evla import DARK_IMAGE_KEY, EVENT_FRAME_KEY, OVERLAY_KEY, EvlaConfig
@@ -111,6 +111,10 @@ def read_recording(root: Path) -> dict:
             f"{str(root)!r} holds no evla-record dataset (no meta/info.json or {meta.relative_to(root)})"
             + edited_dataset_hint(root)
         )
+    recording = json.loads(meta.read_text())
+    problem = format_problem(root, recording)
+    if problem:
+        raise DatasetError(problem)
     info = json.loads((root / "meta" / "info.json").read_text())
     missing = [k for k in (IMAGE_KEY, EVENTS_INDEX_KEY, STATE_KEY, ACTION_KEY) if k not in info.get("features", {})]
     if missing:
@@ -118,7 +122,7 @@ def read_recording(root: Path) -> dict:
     problems = dataset_problems(root)
     if problems:
         raise DatasetError(f"dataset {str(root)!r} is damaged: " + "; ".join(problems))
-    return json.loads(meta.read_text())
+    return recording
 
 
 def open_dataset(root: Path, recording: dict):

@@ -79,3 +79,34 @@ def test_a_stock_lerobot_checkpoint_is_scored_too(tmp_path):
         assert isinstance(make_policy(load_recipe(folder), env), LeRobotRolloutPolicy)
     finally:
         env.close()
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_a_stock_checkpoint_trained_on_a_format_2_dataset_is_scored_without_its_bookkeeping_input(tmp_path, caplog):
+    """ACT trained on a format 2 dataset reads observation.events_index (LeRobot made it a state
+    input); the envs do not provide it and ACT's model does not use it: the episode runs, and
+    the policy's notes and the log say what was dropped."""
+    import logging
+
+    import gymnasium as gym
+
+    from evla_sim.policies import make_policy
+    from tests.lerobot_helpers import tiny_act_checkpoint
+
+    tiny_act_checkpoint(tmp_path / "act", legacy_events_index=True)
+    folder = str(tmp_path / "act")
+    result = run_sweep(
+        ONE, [folder], tmp_path / "run", tasks=["EVLA/PickPlace-v0"], configs=[0], env_kwargs=SMALL,
+        executor="inprocess", progress=False,
+    )  # fmt: skip
+    assert result["failed"] == 0 and result["records"][0]["steps"] == 3
+    env = gym.make("EVLA/PickPlace-v0", width=86, height=64)
+    try:
+        with caplog.at_level(logging.WARNING):
+            policy = make_policy(load_recipe(folder), env)
+        obs, _ = env.reset(seed=0)
+        action = policy({"image": obs["image"], "state": obs["state"], "task": "pick"})
+    finally:
+        env.close()
+    assert action.shape == (6,)
+    assert "observation.events_index" in policy.notes[0] and "observation.events_index" in caplog.text

@@ -39,7 +39,7 @@ def test_store_slices_by_frame_index(tmp_path):
     assert index.tolist() == [[0, 0], [0, 5], [5, 5], [5, 22], [22, 25]]
     store = EventStore(tmp_path)
     for i, (start, stop) in enumerate(index):
-        item = {"episode_index": np.int64(7), "observation.events_index": np.array([start, stop])}
+        item = {"episode_index": np.int64(7), "events_index": np.array([start, stop])}
         assert store.for_item(item).tobytes() == events[start:stop].tobytes()
         assert store.until_item(item).tobytes() == events[:stop].tobytes()
 

@@ -436,3 +436,31 @@ def test_evla_sim_opens_its_datasets_without_the_torchcodec_traceback(recorded, 
     assert not [r for r in caplog.records if "torchcodec" in r.getMessage()]
     assert ds._video_backend == video_backend() in ("torchcodec", "pyav")
     assert image.shape[0] == 3 and float(image.max()) > 0
+
+
+def test_no_lerobot_policy_takes_the_event_index_as_an_input(recorded):
+    """Format 3 stores the per-frame event index outside observation.*: LeRobot's own feature
+    mapping (what lerobot-train builds a policy's inputs from) leaves it out."""
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    ds = _lerobot_dataset(recorded[0])
+    assert EVENTS_INDEX_KEY == "events_index" and EVENTS_INDEX_KEY in ds.meta.features
+    assert set(dataset_to_policy_features(ds.meta.features)) == {IMAGE_KEY, EVENT_FRAME_KEY, STATE_KEY, ACTION_KEY}
+
+
+def test_a_format_2_dataset_is_refused_by_name_with_how_to_re_record_it(recorded, tmp_path):
+    from evla_sim.data.aedat4_export import export_episode_aedat4
+    from evla_sim.train.cache import DatasetError, read_recording
+
+    old = tmp_path / "old"
+    shutil.copytree(recorded[0], old)
+    meta = old / "meta" / "evla_sim" / "recording.json"
+    recording = json.loads(meta.read_text())
+    meta.write_text(json.dumps({**recording, "format_version": 2}))
+    message = "is evla-sim dataset format 2; this evla-sim reads format 3 .*Re-record it: `evla-bench pipeline"
+    with pytest.raises(DatasetError, match=message):
+        read_recording(old)
+    with pytest.raises(RecordingError, match="cannot resume: .*" + message):
+        Recorder(old, RecordingSettings(), repo_id=REPO, resume=True)
+    with pytest.raises(RecordingError, match=message):
+        export_episode_aedat4(old, 0, tmp_path / "ep0.aedat4")

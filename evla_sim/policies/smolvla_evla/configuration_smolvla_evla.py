@@ -176,7 +176,7 @@ class SmolVLAEvlaConfig(SmolVLAConfig):
     def validate_features(self) -> None:
         """Called when the policy is built: fills empty features (:meth:`_fill_features`) and
         keeps only the model's inputs, the images it reads and ``observation.state``; others,
-        such as an evla-sim dataset's ``observation.events_index``, are dropped (no input of
+        such as a format 2 evla-sim dataset's ``observation.events_index``, are dropped (no input of
         this policy, and missing in the env)."""
         self._fill_features()
         keep = {*self.model_image_keys, STATE_KEY}
