@@ -25,6 +25,7 @@ from evla_sim.data import (
     RecordingSettings,
     paper_mix,
 )
+from evla_sim.data.metadata import FORMAT_VERSION
 from evla_sim.events import EventFrameBuilder, EventFrameSpec
 from evla_sim.policies.evla.configuration_evla import OVERLAY_KEY, EvlaConfig
 from evla_sim.policies.evla.processor_evla import load_evla_checkpoint, observation_to_model_input
@@ -211,7 +212,9 @@ def test_a_resumed_run_equals_an_uninterrupted_one(dataset, tmp_path):
 def _fake_dataset(root, features):
     (root / "meta" / "evla_sim").mkdir(parents=True)
     (root / "meta" / "info.json").write_text(json.dumps({"features": features}))
-    (root / "meta" / "evla_sim" / "recording.json").write_text(json.dumps({"repo_id": REPO, "settings": {}}))
+    (root / "meta" / "evla_sim" / "recording.json").write_text(
+        json.dumps({"format_version": FORMAT_VERSION, "repo_id": REPO, "settings": {}})
+    )
     return root
 
 
