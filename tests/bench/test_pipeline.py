@@ -420,3 +420,20 @@ def test_a_dataset_plan_passes_its_expert_and_noise_to_evla_record_and_defaults_
 
     args = _parser().parse_args(argv[3:])
     assert (args.expert, args.action_noise_deg, args.action_noise_correlation_s) == ("markovian", 2.0, 0.5)
+
+
+def test_a_dataset_of_an_older_format_is_stale_and_recorded_again(tmp_path):
+    """A finished dataset whose recording.json has an older evla-sim format is stale (the record
+    stage moves it aside and records it again); of the current format it is done."""
+    from evla_sim.bench.paper.stamps import dataset_inputs
+    from evla_sim.data.metadata import FORMAT_VERSION, metadata_path
+    from tests.bench.pipeline_study import DATASET
+
+    pipeline = Pipeline(tmp_path, TINY_STUDY, progress=False)
+    layout = pipeline.layout
+    meta = metadata_path(layout.dataset(DATASET.name))
+    meta.parent.mkdir(parents=True)
+    write_stamp(layout.dataset_stamp(DATASET.name), "record", DATASET.name, dataset_inputs(DATASET), True, 1.0)
+    for version, status in ((FORMAT_VERSION, "done"), (FORMAT_VERSION - 1, "stale")):
+        meta.write_text(json.dumps({"format_version": version}))
+        assert pipeline.dataset_status(DATASET) == status, version

@@ -6,6 +6,7 @@ the stamps under the checkout (:mod:`evla_sim.bench.paper.stamps`). Nothing here
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 from evla_sim.bench.paper import study
@@ -23,6 +24,7 @@ from evla_sim.bench.paper.stamps import (
     read_stamp,
     status_of,
 )
+from evla_sim.data.metadata import format_problem, metadata_path
 
 
 class StudyState:
@@ -91,8 +93,14 @@ class StudyState:
         return preset
 
     def dataset_status(self, plan: study.DatasetPlan) -> str:
+        """The stamp's status; ``stale`` also for a dataset of an older evla-sim format (it is
+        recorded again, while the policies trained on its frames stay done)."""
         L = self.layout
-        return status_of(read_stamp(L.dataset_stamp(plan.name)), dataset_inputs(plan), L.dataset(plan.name).exists())
+        status = status_of(read_stamp(L.dataset_stamp(plan.name)), dataset_inputs(plan), L.dataset(plan.name).exists())
+        meta = metadata_path(L.dataset(plan.name))
+        if status != "todo" and meta.is_file() and format_problem(L.dataset(plan.name), json.loads(meta.read_text())):
+            return "stale"
+        return status
 
     def policy_status(self, plan: study.PolicyPlan) -> str:
         """``done`` when the exported checkpoint's stamp matches; else the run folder's status
