@@ -11,7 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import mujoco
+
 from evla_sim.envs.task_spec import TaskSpec
+from evla_sim.sim import stages
 
 DEFAULT_MIN_LIFT_M = 0.02
 """Lift (m) the grasp check requires of a job built without a spec (the tasks' value)."""
@@ -75,3 +78,42 @@ def jobs_from_spec(spec: TaskSpec) -> list[PlaceJob]:
             f"stages: {[(s.name, dict(s.params)) for s in spec.stages]}"
         )
     return jobs
+
+
+@dataclass(frozen=True)
+class JobScene:
+    """What an expert reads of the scene for its jobs: the ``jobs`` (a tuple), the ``cups`` the
+    open finger keeps clear of (default: every cup target of the jobs), the half edge (m) of
+    each cube it keeps clear of or carries (``halves``; default cubes: those the jobs name) and
+    the table top height (m; default: the top of the ``table_top`` geom)."""
+
+    jobs: tuple[PlaceJob, ...]
+    cups: tuple[str, ...]
+    halves: dict[str, float]
+    table_height_m: float
+
+    @classmethod
+    def of(
+        cls,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        jobs,
+        expert: str,
+        table_height_m: float | None = None,
+        cups: tuple[str, ...] | None = None,
+        cubes: tuple[str, ...] | None = None,
+    ) -> JobScene:
+        """The scene of ``jobs`` (see the class docstring). ValueError naming ``expert`` when
+        there is no job; KeyError when the scene lacks a body a job names."""
+        jobs = tuple(jobs)
+        if not jobs:
+            raise ValueError(f"{expert} needs at least one PlaceJob; got none")
+        for j in jobs:
+            model.body(j.cube), model.body(j.target)  # raise KeyError early on bad names
+        if cups is None:
+            cups = tuple(dict.fromkeys(j.target for j in jobs if j.kind == "cup"))
+        if cubes is None:
+            cubes = tuple(dict.fromkeys([j.cube for j in jobs] + [j.target for j in jobs if j.kind == "stack"]))
+        if table_height_m is None:
+            table_height_m = float(data.geom("table_top").xpos[2] + model.geom("table_top").size[2])
+        return cls(jobs, tuple(cups), {c: stages.cube_half_size_m(model, c) for c in cubes}, table_height_m)

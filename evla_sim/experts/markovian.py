@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 
 from evla_sim.experts import grasp
-from evla_sim.experts.jobs import PlaceJob
+from evla_sim.experts.jobs import JobScene, PlaceJob
 from evla_sim.experts.motion import wrap_angle, yaw_of
 from evla_sim.experts.params import ExpertParams
 from evla_sim.sim import ik, so100, stages
@@ -120,25 +120,16 @@ class MarkovianExpert:
         cups: tuple[str, ...] | None = None,
         cubes: tuple[str, ...] | None = None,
     ):
-        if not jobs:
-            raise ValueError("MarkovianExpert needs at least one PlaceJob; got none")
+        scene = JobScene.of(model, data, jobs, "MarkovianExpert", table_height_m, cups, cubes)
         self.model, self.data, self.params, self.tracking = model, data, params, tracking
-        self.jobs = tuple(jobs)
-        for j in self.jobs:
-            model.body(j.cube), model.body(j.target)  # KeyError early on bad names
-        self._cups = tuple(cups if cups is not None else dict.fromkeys(j.target for j in self.jobs if j.kind == "cup"))
-        if cubes is None:
-            cubes = dict.fromkeys([j.cube for j in self.jobs] + [j.target for j in self.jobs if j.kind == "stack"])
-        if table_height_m is None:
-            table_height_m = float(data.geom("table_top").xpos[2] + model.geom("table_top").size[2])
-        self.table_height_m = table_height_m
+        self.jobs, self._cups, self._halves = scene.jobs, scene.cups, scene.halves
+        self.table_height_m = scene.table_height_m
         self._qadr = so100.joint_qpos_addresses(model)
         self._dadr = so100.joint_dof_addresses(model)
         self._act = so100.actuator_ids(model)
         self._kp = model.actuator_gainprm[self._act, 0].copy()
         self._limits = so100.joint_limits(model)
         self._home = so100.home_qpos(model)
-        self._halves = {c: stages.cube_half_size_m(model, c) for c in cubes}
         self._cup_radius = {c: grasp.cup_outer_radius(model, c) for c in self._cups}
         self.reset()
 
