@@ -19,9 +19,8 @@ is not held `PlaceJob.min_lift_m` (m) above its rest after the lift, or drops wh
 the expert opens, backs up and retries, up to `max_attempts` times per job. When stacking, the
 carry and lowering targets compensate where the held cube sits in the gripper.
 
-Targets compensate gravity: each arm target is the IK solution plus `qfrc_bias / kp`, so the
-position servos settle on the IK pose instead of sagging (a privileged feed-forward, like a
-well-tuned real servo's integral term).
+Targets compensate gravity (:class:`~evla_sim.experts.servos.ArmServos`): each arm target is the
+IK solution plus `qfrc_bias / kp`, so the position servos settle on the IK pose instead of sagging.
 """
 
 from __future__ import annotations
@@ -31,8 +30,9 @@ import numpy as np
 
 from evla_sim.experts import grasp
 from evla_sim.experts.jobs import JobScene, PlaceJob
-from evla_sim.experts.motion import Segment, min_jerk_duration, yaw_of
+from evla_sim.experts.motion import Segment, min_jerk_duration
 from evla_sim.experts.params import ExpertParams
+from evla_sim.experts.servos import ArmServos
 from evla_sim.sim import ik, so100, stages
 
 
@@ -70,16 +70,10 @@ class PickAndPlaceExpert:
         cups: tuple[str, ...] | None = None,
         cubes: tuple[str, ...] | None = None,
     ):
-        scene = JobScene.of(model, data, jobs, "PickAndPlaceExpert", table_height_m, cups, cubes)
         self.model, self.data, self.params = model, data, params
-        self.jobs, self._cups, self._halves = scene.jobs, scene.cups, scene.halves
-        self.table_height_m = scene.table_height_m
-        self._qadr = so100.joint_qpos_addresses(model)
-        self._dadr = so100.joint_dof_addresses(model)
-        self._act = so100.actuator_ids(model)
-        self._kp = model.actuator_gainprm[self._act, 0].copy()
-        self._limits = so100.joint_limits(model)
-        self._home = so100.home_qpos(model)
+        self._scene = JobScene.of(model, data, jobs, "PickAndPlaceExpert", table_height_m, cups, cubes)
+        self.jobs, self.table_height_m = self._scene.jobs, self._scene.table_height_m
+        self._arm = ArmServos.of(model)
         self.reset()
 
     def reset(self) -> None:
@@ -87,7 +81,7 @@ class PickAndPlaceExpert:
         self.phase = "start"
         self.done = False
         self._seg: Segment | None = None
-        self._q_des = self.data.qpos[self._qadr].copy()
+        self._q_des = self.data.qpos[self._arm.qadr].copy()
         self._rot = None
         self._q_align: np.ndarray | None = None  # the pre-grasp pose, wrist rolled
         self._start_job(0)
@@ -97,7 +91,7 @@ class PickAndPlaceExpert:
         self.attempts = 0
         job = self.jobs[i]
         self.cube, self.target, self.kind = job.cube, job.target, job.kind
-        self._half = self._halves[job.cube]
+        self._half = self._scene.halves[job.cube]
 
     def __call__(self, obs=None) -> np.ndarray:
         """Next action: float32 (6,) absolute joint targets in LeRobot SO100 units."""
@@ -113,13 +107,7 @@ class PickAndPlaceExpert:
             q[:5] = ik.solve_ik(self.model, self.data, target, seg.rot, q_init=self._q_des[:5], max_iters=60).q
         q[5] = seg.grip0 + s * (seg.grip1 - seg.grip0)
         self._q_des = q
-        return so100.radians_to_lerobot(self._servo_targets(q), self._limits).astype(np.float32)
-
-    def _servo_targets(self, q: np.ndarray) -> np.ndarray:
-        """Position targets (rad) that make the servos settle at `q` despite gravity."""
-        target = q.copy()
-        target[:5] += self.data.qfrc_bias[self._dadr[:5]] / self._kp[:5]
-        return np.clip(target, self._limits[:, 0], self._limits[:, 1])
+        return self._arm.action(self.data, q)
 
     def _tcp(self) -> np.ndarray:
         return self.data.site(so100.TCP_SITE).xpos.copy()
@@ -129,28 +117,18 @@ class PickAndPlaceExpert:
 
     def _grasp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """tcp position (m) and rotation for the grasp of the cube where it is now."""
-        p = self.params
-        cube = self._cube_pos()
-        discs = grasp.keep_out_discs(self.model, self.data, self._cups, self._halves, self.cube, p)
-        yaw = grasp.grasp_yaw(
-            cube, yaw_of(self.data.body(self.cube).xmat), discs, p.open_finger_reach_m, self._limits[4, 1] - 0.1
+        pos, rot, _ = self._scene.grasp_pose(
+            self.model, self.data, self.jobs[self.job], self.params, self._arm.limits[4, 1] - 0.1
         )
-        return grasp.grasp_pose(cube, yaw, self._half, self.table_height_m, p)
+        return pos, rot
 
     def _above_target(self, z: float) -> np.ndarray:
-        """tcp target above the job's target at height `z` (m) (see `grasp.above_target`)."""
-        offset = self._cube_pos()[:2] - self._tcp()[:2] if self.kind == "stack" else None
-        return grasp.above_target(self.data.body(self.target).xpos.copy(), z, offset)
+        """tcp target above the job's target at height `z` (m) (see `JobScene.above_target`)."""
+        return self._scene.above_target(self.data, self.jobs[self.job], z, self._tcp())
 
     def _release_height(self) -> float:
-        """tcp height at the release (m): the held cube's bottom just above the cup rim or the
-        bottom cube's top."""
-        below = float(max(0.0, self._tcp()[2] - self._cube_pos()[2]))  # held cube under the tcp
-        if self.kind == "stack":
-            top = self.data.body(self.target).xpos[2] + self._halves[self.target]
-            return grasp.stack_release_height(top, self._half, below, self.params)
-        rim = grasp.cup_rim_height(self.model, self.data, self.target)
-        return grasp.cup_release_height(rim, self._half, below, self.table_height_m, self.params)
+        """tcp height at the release (m) (see `JobScene.release_height`)."""
+        return self._scene.release_height(self.model, self.data, self.jobs[self.job], self._tcp()[2], self.params)
 
     def _cart(self, p1: np.ndarray, speed: float, grip: float | None = None) -> Segment:
         p0 = self._cart_start()
@@ -162,7 +140,7 @@ class PickAndPlaceExpert:
         """Where the commanded tcp is now (m; forward kinematics of the last target)."""
         scratch = mujoco.MjData(self.model)
         scratch.qpos[:] = self.data.qpos
-        scratch.qpos[self._qadr] = self._q_des
+        scratch.qpos[self._arm.qadr] = self._q_des
         mujoco.mj_kinematics(self.model, scratch)
         return scratch.site(so100.TCP_SITE).xpos.copy()
 
@@ -198,12 +176,12 @@ class PickAndPlaceExpert:
             pos, rot = self._grasp_pose()
             self._rot = rot
             pre = pos + np.array([0.0, 0.0, p.approach_height_m])
-            seed = self._home[:5].copy()
+            seed = self._arm.home[:5].copy()
             seed[0] = np.arctan2(pre[1], pre[0])
             q1 = ik.solve_ik(self.model, self.data, pre, rot, q_init=seed).q
             self._q_align = q1
             q_approach = q1.copy()
-            q_approach[4] = self._home[4]  # wrist roll turns above the cube, in "align"
+            q_approach[4] = self._arm.home[4]  # wrist roll turns above the cube, in "align"
             self._set("approach", self._joint_to(q_approach, p.gripper_open_rad))
         elif prev == "approach":
             self._set("align", self._joint_to(self._q_align, p.gripper_open_rad))
@@ -212,7 +190,7 @@ class PickAndPlaceExpert:
             self._rot = rot
             self._set("descend", self._cart(pos, p.slow_speed_m_s))
         elif prev == "descend":
-            closed = grasp.grip_closed_rad(self._half, p, self._limits[5, 0])
+            closed = grasp.grip_closed_rad(self._half, p, self._arm.limits[5, 0])
             self._set("close", self._hold(p.gripper_time_s, closed))
         elif prev == "close":
             self._set("settle", self._hold(p.settle_time_s))
@@ -249,7 +227,7 @@ class PickAndPlaceExpert:
             self.phase = "start"
             self._next_segment()
         else:
-            self._set("home", self._joint_to(self._home[:5].copy(), self._home[5]))
+            self._set("home", self._joint_to(self._arm.home[:5].copy(), self._arm.home[5]))
 
     def _set(self, phase: str, seg: Segment) -> None:
         self.phase, self._seg = phase, seg

@@ -12,8 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import mujoco
+import numpy as np
 
 from evla_sim.envs.task_spec import TaskSpec
+from evla_sim.experts import grasp
+from evla_sim.experts.motion import yaw_of
+from evla_sim.experts.params import ExpertParams
 from evla_sim.sim import stages
 
 DEFAULT_MIN_LIFT_M = 0.02
@@ -117,3 +121,33 @@ class JobScene:
         if table_height_m is None:
             table_height_m = float(data.geom("table_top").xpos[2] + model.geom("table_top").size[2])
         return cls(jobs, tuple(cups), {c: stages.cube_half_size_m(model, c) for c in cubes}, table_height_m)
+
+    def grasp_pose(
+        self, model: mujoco.MjModel, data: mujoco.MjData, job: PlaceJob, params: ExpertParams, max_roll_rad: float
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """tcp position (m), rotation and jaw yaw (rad) of the grasp of ``job``'s cube where it
+        is now (:mod:`evla_sim.experts.grasp`), the wrist rolled at most ``max_roll_rad``."""
+        cube = data.body(job.cube).xpos.copy()
+        discs = grasp.keep_out_discs(model, data, self.cups, self.halves, job.cube, params)
+        yaw = grasp.grasp_yaw(cube, yaw_of(data.body(job.cube).xmat), discs, params.open_finger_reach_m, max_roll_rad)
+        pos, rot = grasp.grasp_pose(cube, yaw, self.halves[job.cube], self.table_height_m, params)
+        return pos, rot, yaw
+
+    def above_target(self, data: mujoco.MjData, job: PlaceJob, z_m: float, tcp: np.ndarray) -> np.ndarray:
+        """tcp target above ``job``'s target at height ``z_m`` (m), with the tcp at ``tcp`` (see
+        :func:`evla_sim.experts.grasp.above_target`)."""
+        offset = data.body(job.cube).xpos[:2] - tcp[:2] if job.kind == "stack" else None
+        return grasp.above_target(data.body(job.target).xpos.copy(), z_m, offset)
+
+    def release_height(
+        self, model: mujoco.MjModel, data: mujoco.MjData, job: PlaceJob, tcp_z_m: float, params: ExpertParams
+    ) -> float:
+        """tcp height at ``job``'s release (m), the tcp now at ``tcp_z_m``: the held cube's
+        bottom just above the cup rim or the bottom cube's top."""
+        below = float(max(0.0, tcp_z_m - data.body(job.cube).xpos[2]))  # the held cube under the tcp
+        half = self.halves[job.cube]
+        if job.kind == "stack":
+            top = data.body(job.target).xpos[2] + self.halves[job.target]
+            return grasp.stack_release_height(top, half, below, params)
+        rim = grasp.cup_rim_height(model, data, job.target)
+        return grasp.cup_release_height(rim, half, below, self.table_height_m, params)

@@ -26,7 +26,7 @@ task. Its rule for each phase is written in :meth:`MarkovianExpert.decide`.
 The carrot: a position servo (MuJoCo ``<position>`` actuator, kp 50 N m/rad, critically damped)
 whose target leads the joint by ``d`` moves it at a speed roughly proportional to ``d``; capping
 ``d`` caps the speed, and as the goal comes within the cap the target is the goal itself.
-Targets compensate gravity as the timed expert's do (``qfrc_bias / kp``). Units: m, rad, s;
+Targets compensate gravity as the timed expert's do (:class:`~evla_sim.experts.servos.ArmServos`). Units: m, rad, s;
 actions in LeRobot SO100 units (degrees about mid-range, gripper 0-100).
 """
 
@@ -39,8 +39,9 @@ import numpy as np
 
 from evla_sim.experts import grasp
 from evla_sim.experts.jobs import JobScene, PlaceJob
-from evla_sim.experts.motion import wrap_angle, yaw_of
+from evla_sim.experts.motion import wrap_angle
 from evla_sim.experts.params import ExpertParams
+from evla_sim.experts.servos import ArmServos
 from evla_sim.sim import ik, so100, stages
 from evla_sim.values import finite_number
 
@@ -120,17 +121,11 @@ class MarkovianExpert:
         cups: tuple[str, ...] | None = None,
         cubes: tuple[str, ...] | None = None,
     ):
-        scene = JobScene.of(model, data, jobs, "MarkovianExpert", table_height_m, cups, cubes)
         self.model, self.data, self.params, self.tracking = model, data, params, tracking
-        self.jobs, self._cups, self._halves = scene.jobs, scene.cups, scene.halves
-        self.table_height_m = scene.table_height_m
-        self._qadr = so100.joint_qpos_addresses(model)
-        self._dadr = so100.joint_dof_addresses(model)
-        self._act = so100.actuator_ids(model)
-        self._kp = model.actuator_gainprm[self._act, 0].copy()
-        self._limits = so100.joint_limits(model)
-        self._home = so100.home_qpos(model)
-        self._cup_radius = {c: grasp.cup_outer_radius(model, c) for c in self._cups}
+        self._scene = JobScene.of(model, data, jobs, "MarkovianExpert", table_height_m, cups, cubes)
+        self.jobs, self.table_height_m = self._scene.jobs, self._scene.table_height_m
+        self._arm = ArmServos.of(model)
+        self._cup_radius = {c: grasp.cup_outer_radius(model, c) for c in self._scene.cups}
         self.reset()
 
     def reset(self) -> None:
@@ -145,11 +140,11 @@ class MarkovianExpert:
         """The oracle: the action the expert takes in the state ``data`` holds now."""
         phase, q = self.decide()
         self.phase = phase
-        return so100.radians_to_lerobot(self._servo_targets(q), self._limits).astype(np.float32)
+        return self._arm.action(self.data, q)
 
     # --- the state ---------------------------------------------------------------------------
     def _q(self) -> np.ndarray:
-        return self.data.qpos[self._qadr].copy()
+        return self.data.qpos[self._arm.qadr].copy()
 
     def _tcp(self) -> np.ndarray:
         return self.data.site(so100.TCP_SITE).xpos.copy()
@@ -162,19 +157,8 @@ class MarkovianExpert:
     def _over_target(self, job: PlaceJob, xy: np.ndarray) -> bool:
         """Whether ``xy`` (m) lies over the job's cup or its bottom cube."""
         centre = self.data.body(job.target).xpos[:2]
-        radius = self._cup_radius[job.target] if job.kind == "cup" else self._halves[job.target] * np.sqrt(2)
+        radius = self._cup_radius[job.target] if job.kind == "cup" else self._scene.halves[job.target] * np.sqrt(2)
         return bool(np.hypot(*(xy - centre)) <= radius)
-
-    def _grasp_pose(self, job: PlaceJob) -> tuple[np.ndarray, np.ndarray, float]:
-        """tcp position (m), rotation and jaw yaw (rad) of the grasp of the job's cube where it is."""
-        p = self.params
-        cube = self.data.body(job.cube).xpos.copy()
-        discs = grasp.keep_out_discs(self.model, self.data, self._cups, self._halves, job.cube, p)
-        yaw = grasp.grasp_yaw(
-            cube, yaw_of(self.data.body(job.cube).xmat), discs, p.open_finger_reach_m, self._limits[4, 1] - 0.1
-        )
-        pos, rot = grasp.grasp_pose(cube, yaw, self._halves[job.cube], self.table_height_m, p)
-        return pos, rot, yaw
 
     # --- the rules -----------------------------------------------------------------------------
     def decide(self) -> tuple[str, np.ndarray]:
@@ -206,11 +190,11 @@ class MarkovianExpert:
             self.job = len(self.jobs)
             if tcp[2] < self._carry_z() - t.at_goal_z_m and self._over_a_cup(tcp[:2]):
                 return "retreat", self._cartesian(self._above(tcp, self._carry_z()), t.slow_lead_m, p.gripper_open_rad)
-            self.done = bool(np.all(np.abs(self._q() - self._home) <= t.home_tol_rad))
-            return "home", self._joint_step(self._home[:5], self._home[5])
+            self.done = bool(np.all(np.abs(self._q() - self._arm.home) <= t.home_tol_rad))
+            return "home", self._joint_step(self._arm.home[:5], self._arm.home[5])
         self.job = pending[0]
         job = self.jobs[self.job]
-        closed = grasp.grip_closed_rad(self._halves[job.cube], p, self._limits[5, 0])
+        closed = grasp.grip_closed_rad(self._scene.halves[job.cube], p, self._arm.limits[5, 0])
         if stages.cube_between_fingers(self.model, self.data, job.cube):
             return self._held_rules(job, tcp, closed)
         return self._grasp_rules(job, tcp, closed)
@@ -220,7 +204,7 @@ class MarkovianExpert:
 
     def _grip_velocity(self) -> float:
         """The gripper joint's speed (rad/s; < 0 closing)."""
-        return float(self.data.qvel[self._dadr[5]])
+        return float(self.data.qvel[self._arm.dadr[5]])
 
     def _held_rules(self, job: PlaceJob, tcp: np.ndarray, closed: float) -> tuple[str, np.ndarray]:
         """The rules while the job's cube is between both pads (see :meth:`decide`)."""
@@ -247,11 +231,11 @@ class MarkovianExpert:
         if released or (low and (self._over_a_cup(tcp[:2]) or self._over_target(job, tcp[:2]))):
             up = self._above(tcp, max(tcp[2], carry_z))
             return "retreat", self._cartesian(up, t.slow_lead_m, p.gripper_open_rad)
-        pos, rot, yaw = self._grasp_pose(job)
+        pos, rot, yaw = self._scene.grasp_pose(self.model, self.data, job, self.params, self._arm.limits[4, 1] - 0.1)
         pre = pos + np.array([0.0, 0.0, p.approach_height_m])
         off_xy = float(np.hypot(*(tcp[:2] - pos[:2])))
         in_jaws = off_xy <= 2 * t.at_goal_xy_m and abs(tcp[2] - pos[2]) <= 2 * t.at_goal_z_m
-        grip, grip_vel = float(self.data.qpos[self._qadr[5]]), self._grip_velocity()
+        grip, grip_vel = float(self.data.qpos[self._arm.qadr[5]]), self._grip_velocity()
         if grip < p.gripper_open_rad - t.open_tol_rad:
             if (
                 in_jaws
@@ -288,18 +272,10 @@ class MarkovianExpert:
         return np.array([tcp[0], tcp[1], z])
 
     def _above_target(self, job: PlaceJob, z: float) -> np.ndarray:
-        offset = self.data.body(job.cube).xpos[:2] - self._tcp()[:2] if job.kind == "stack" else None
-        return grasp.above_target(self.data.body(job.target).xpos.copy(), z, offset)
+        return self._scene.above_target(self.data, job, z, self._tcp())
 
     def _release_height(self, job: PlaceJob) -> float:
-        cube = self.data.body(job.cube).xpos
-        below = float(max(0.0, self._tcp()[2] - cube[2]))
-        half = self._halves[job.cube]
-        if job.kind == "stack":
-            top = self.data.body(job.target).xpos[2] + self._halves[job.target]
-            return grasp.stack_release_height(top, half, below, self.params)
-        rim = grasp.cup_rim_height(self.model, self.data, job.target)
-        return grasp.cup_release_height(rim, half, below, self.table_height_m, self.params)
+        return self._scene.release_height(self.model, self.data, job, self._tcp()[2], self.params)
 
     # --- the moves -----------------------------------------------------------------------------
     def _current_rotation(self) -> np.ndarray:
@@ -323,11 +299,10 @@ class MarkovianExpert:
 
     def _approach(self, pre_m: np.ndarray, yaw: float) -> np.ndarray:
         """Joint-space move towards the pre-grasp pose ``pre_m`` with the wrist roll at home."""
-        seed = self._home[:5].copy()
+        seed = self._arm.home[:5].copy()
         seed[0] = np.arctan2(pre_m[1], pre_m[0])
         goal = ik.solve_ik(self.model, self.data, pre_m, ik.downward_rotation(yaw), q_init=seed).q
-        goal = goal.copy()
-        goal[4] = self._home[4]
+        goal[4] = self._arm.home[4]
         return self._joint_step(goal, self.params.gripper_open_rad)
 
     def _joint_step(self, arm_goal: np.ndarray, grip_goal: float) -> np.ndarray:
@@ -338,7 +313,7 @@ class MarkovianExpert:
         so the path's direction is kept), the gripper at most its own; each lead grows with the
         present speed from ``start_lead_rad`` up to ``joint_lead_rad`` / ``grip_lead_rad``."""
         t = self.tracking
-        speed = np.abs(self.data.qvel[self._dadr])
+        speed = np.abs(self.data.qvel[self._arm.dadr])
         arm_lead = min(t.joint_lead_rad, t.start_lead_rad + t.lead_per_speed_s * float(np.max(speed[:5])))
         grip_lead = min(t.grip_lead_rad, t.start_lead_rad + t.lead_per_speed_s * float(speed[5]))
         step = arm_goal - q_now[:5]
@@ -353,9 +328,3 @@ class MarkovianExpert:
     def _hold(self, grip_goal: float) -> np.ndarray:
         """Keep the tcp where it is and move the jaw towards ``grip_goal`` (rad)."""
         return self._cartesian(self._tcp(), self.tracking.slow_lead_m, grip_goal, None)
-
-    def _servo_targets(self, q: np.ndarray) -> np.ndarray:
-        """Servo targets (rad) for the goal ``q``, compensating gravity as the timed expert does."""
-        target = q.copy()
-        target[:5] += self.data.qfrc_bias[self._dadr[:5]] / self._kp[:5]
-        return np.clip(target, self._limits[:, 0], self._limits[:, 1])
