@@ -40,18 +40,31 @@ class DaggerRollout:
     Pass it to :func:`evla_sim.rollout.run_episode` with ``execute=rollout.execute``; call
     :meth:`start_episode` with the episode's seed before each episode. It reads the learner's
     event frame; the oracle reads the simulator. ``learner_steps`` and ``oracle_steps`` count
-    whose action the env executed in the last episode.
+    whose action the env executed in the last episode. ``learner_recipe``: the learner's recipe
+    (name, file, sha256) for the journal, if it came from one.
     """
 
-    def __init__(self, learner, oracle, beta: float = 0.0):
+    def __init__(self, learner, oracle, beta: float = 0.0, learner_recipe: dict | None = None):
         if getattr(oracle, "event_frame", None) is not None:
             raise ValueError(f"the DAgger oracle must read the simulator's state, not an event frame; got {oracle!r}")
         self.learner, self.oracle, self.beta = learner, oracle, check_beta(beta)
+        self.learner_recipe = learner_recipe
         self.event_frame = learner.event_frame
         self.name = f"DAgger({getattr(learner, 'name', type(learner).__name__)})"
         self._rng = np.random.default_rng(BETA_STREAM)
         self._executed: np.ndarray | None = None
         self.learner_steps = self.oracle_steps = 0
+
+    def made_by(self) -> dict:
+        """How its episodes are made, for the recorder's journal: the labels, what the env
+        executed, and the learner's recipe."""
+        made = {
+            "labels": f"{type(self.oracle).__name__} (the oracle of every visited state)",
+            "executed": f"the learner's action, the oracle's with probability {self.beta:g} (DAgger)",
+        }
+        if self.learner_recipe is not None:
+            made["learner_recipe"] = dict(self.learner_recipe)
+        return made
 
     def start_episode(self, episode_seed: int) -> None:
         """Seed the mixture's draws from the episode's reset seed."""

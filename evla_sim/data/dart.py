@@ -36,6 +36,12 @@ NOISE_STREAM = 0xDA27
 """Mixed with the episode seed into the noise generator's seed (independent of the env's streams)."""
 
 
+def noise_description(std_deg: float, correlation_s: float = 0.0) -> str:
+    """What the noise adds to an executed action, for a recording's journal."""
+    text = f" + N(0, {std_deg:g} deg) per arm joint (DART)"
+    return text + (f", Ornstein-Uhlenbeck with a {correlation_s:g} s correlation time" if correlation_s else "")
+
+
 class ActionNoise:
     """``execute(action) -> action + noise`` for :func:`evla_sim.rollout.run_episode` (module
     docstring).

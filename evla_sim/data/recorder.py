@@ -44,7 +44,7 @@ from pathlib import Path
 from evla_sim.data import event_files
 from evla_sim.data.commit import STAGING_DIR, STATE_DIR, EpisodeCommit
 from evla_sim.data.dagger import DaggerRollout
-from evla_sim.data.dart import ActionNoise
+from evla_sim.data.dart import ActionNoise, noise_description
 from evla_sim.data.features import (
     FPS,
     ROBOT_TYPE,
@@ -126,8 +126,9 @@ class Recorder:
                     return expert
                 from evla_sim.policies.recipes import load_recipe, make_policy
 
-                learner = make_policy(load_recipe(self.settings.dagger_policy), env)
-                return DaggerRollout(learner, expert, self.settings.dagger_beta)
+                recipe = load_recipe(self.settings.dagger_policy)
+                identity = {"name": recipe.name, "path": recipe.path, "sha256": recipe.sha256}
+                return DaggerRollout(make_policy(recipe, env), expert, self.settings.dagger_beta, identity)
 
         self.policy_factory = policy_factory
         self._env = None
@@ -284,24 +285,12 @@ class Recorder:
         """How an episode was made, for the journal: the policy, and the noise injected into
         what the env executed (DART; the stored actions are the policy's own)."""
         made = {"policy": getattr(self._policy, "name", type(self._policy).__name__)}
-        noise, correlation = self.settings.action_noise_deg, self.settings.action_noise_correlation_s
         if isinstance(self._policy, DaggerRollout):
-            made["labels"] = f"{type(self._policy.oracle).__name__} (the oracle of every visited state)"
-            made["executed"] = f"the learner's action, the oracle's with probability {self._policy.beta:g} (DAgger)"
-            if self.settings.dagger_policy is not None:
-                made["learner_recipe"] = self._dagger_recipe()
-        if noise:
-            made["executed"] = made.get("executed", "policy action") + f" + N(0, {noise:g} deg) per arm joint (DART)"
-            if correlation:
-                made["executed"] += f", Ornstein-Uhlenbeck with a {correlation:g} s correlation time"
+            made.update(self._policy.made_by())
+        if self.settings.action_noise_deg:
+            noise = noise_description(self.settings.action_noise_deg, self.settings.action_noise_correlation_s)
+            made["executed"] = made.get("executed", "policy action") + noise
         return made
-
-    def _dagger_recipe(self) -> dict:
-        """The DAgger learner's recipe: its name, file and identity (sha256 of the file and checkpoint)."""
-        from evla_sim.policies.recipes import load_recipe
-
-        recipe = load_recipe(self.settings.dagger_policy)
-        return {"name": recipe.name, "path": recipe.path, "sha256": recipe.sha256}
 
     def _rollout(self, env, dataset, seed: int, options: dict) -> dict:
         """One episode through :func:`evla_sim.rollout.run_episode`, its frames added to ``dataset``."""
