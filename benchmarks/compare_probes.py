@@ -1,63 +1,55 @@
-"""Paired comparison of two policies' episodes from any two ``evla-bench run`` folders, matched
-on (task, condition, configuration, seed): successes of each, the mean difference in partial
-credit (points, 0-100), its exact sign-flip p (``evla_sim.bench.sweeps.stats.sign_flip_test``)
-and a Wilson 95 % interval for each success rate. ``evla-bench compare`` matches a policy with
-itself across runs; this compares two differently named policies (a probe against its baseline).
+"""Paired comparison of two differently named policies from any two ``evla-bench run`` folders:
+``evla-bench compare`` (:func:`evla_sim.bench.sweeps.compare.compare_records`) matches a policy
+with itself across runs; this renames the new policy's cells to the baseline's (its policy, and
+each condition to the baseline's label of the same lux and exposure, e.g. ``200 lux`` to ``200 lux
+(train)``) and then runs the same comparison (episodes matched on configuration and seed, partial credit in points with
+failed episodes as 0, the exact sign-flip test), adding each side's successes with a Wilson 95 %
+interval.
 
     python benchmarks/compare_probes.py \\
         benchmarks/results/competence/image_only_200lux_dart_200lux image_only_200lux_dart \\
-        benchmarks/results/policy_probes/image_only_200lux_shift image_only_200lux
+        benchmarks/results/ood image_only_200lux
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 from pathlib import Path
 
-import numpy as np
+from evla_sim.bench.sweeps.compare import compare_key, compare_records, load_records, recipe_name
+from evla_sim.bench.sweeps.stats import wilson_interval
 
-from evla_sim.bench.sweeps.stats import sign_flip_test, wilson_interval
+
+def _light(job: dict) -> tuple[float, float]:
+    return float(job["condition"]["lux"]), float(job["condition"].get("exposure_s", 0.0))
 
 
-def episodes(folder: Path, policy: str) -> dict[tuple, dict]:
-    """The finished episodes of ``policy`` in a run folder's results.jsonl, by (task, condition
-    label's lux, configuration, seed); the last record of a key wins (a resumed run)."""
-    out = {}
-    for line in (folder / "results.jsonl").read_text().splitlines():
-        r = json.loads(line)
-        job = r["job"]
-        if job["policy"] != policy or r.get("status") != "ok":
-            continue
-        out[(job["task"], float(job["condition"]["lux"]), job["config"], job["seed"])] = r
+def records_of(folder: Path, policy: str) -> list[dict]:
+    """The records of ``policy`` in a run folder."""
+    _, records = load_records(folder)
+    return [r for r in records if recipe_name(r["job"]["policy"]) == policy]
+
+
+def renamed(records: list[dict], like: list[dict]) -> list[dict]:
+    """``records`` as cells of ``like``'s policy, each condition labelled as ``like``'s of the
+    same lux and exposure."""
+    policy = like[0]["job"]["policy"]
+    labels = {_light(r["job"]): r["job"]["condition"]["label"] for r in like}
+    out = []
+    for r in records:
+        r = copy.deepcopy(r)
+        r["job"]["policy"] = policy
+        r["job"]["condition"]["label"] = labels.get(_light(r["job"]), r["job"]["condition"]["label"])
+        out.append(r)
     return out
 
 
-def compare(new: dict, base: dict) -> list[dict]:
-    """One row per (task, lux) cell both runs scored, on their matched episodes."""
-    rows = []
-    for cell in sorted({k[:2] for k in new} & {k[:2] for k in base}):
-        keys = sorted(k for k in new if k[:2] == cell and k in base)
-        a = np.array([100.0 * new[k]["score"] for k in keys])
-        b = np.array([100.0 * base[k]["score"] for k in keys])
-        wins_a = sum(bool(new[k]["is_success"]) for k in keys)
-        wins_b = sum(bool(base[k]["is_success"]) for k in keys)
-        p, method = sign_flip_test(a - b)
-        rows.append(
-            {
-                "task": cell[0],
-                "lux": cell[1],
-                "episodes": len(keys),
-                "new_successes": wins_a,
-                "baseline_successes": wins_b,
-                "new_interval": wilson_interval(wins_a, len(keys)),
-                "baseline_interval": wilson_interval(wins_b, len(keys)),
-                "difference_points": float(np.mean(a - b)) if keys else 0.0,
-                "p": p,
-                "test": method,
-            }
-        )
-    return rows
+def successes(records: list[dict], cell: tuple) -> tuple[int, int]:
+    """(successes, episodes) of one cell (:func:`compare_key`)."""
+    mine = [r for r in records if compare_key(r["job"]) == cell]
+    return sum(bool(r.get("is_success")) for r in mine), len(mine)
 
 
 def main() -> None:
@@ -66,21 +58,27 @@ def main() -> None:
     p.add_argument("new_policy")
     p.add_argument("baseline_folder", type=Path)
     p.add_argument("baseline_policy")
-    p.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    p.add_argument("--json", type=Path, default=None, help="also write the comparison here")
     args = p.parse_args()
-    rows = compare(episodes(args.new_folder, args.new_policy), episodes(args.baseline_folder, args.baseline_policy))
+    base = records_of(args.baseline_folder, args.baseline_policy)
+    if not base:
+        raise SystemExit(f"{args.baseline_folder} holds no episode of {args.baseline_policy!r}")
+    new = renamed(records_of(args.new_folder, args.new_policy), like=base)
+    result = compare_records(new, base, new_path=args.new_folder, baseline_path=args.baseline_folder)
     print(f"| cell | {args.new_policy} | {args.baseline_policy} | difference (points) | p |")
     print("|---|---|---|---|---|")
-    for r in rows:
-        lo_a, hi_a = r["new_interval"]
-        lo_b, hi_b = r["baseline_interval"]
-        print(
-            f"| {r['lux']:g} lux | {r['new_successes']}/{r['episodes']} ({lo_a:.0%}-{hi_a:.0%}) "
-            f"| {r['baseline_successes']}/{r['episodes']} ({lo_b:.0%}-{hi_b:.0%}) "
-            f"| {r['difference_points']:+.1f} | {r['p']:.3g} |"
-        )
+    for row in result["cells"]:
+        if row["p"] is None:
+            continue  # a cell only one side scored
+        cell = (row["task"], row["policy"], row["variant"], row["condition"])
+        sides = []
+        for records in (new, base):
+            k, n = successes(records, cell)
+            lo, hi = wilson_interval(k, n)
+            sides.append(f"{k}/{n} ({lo:.0%}-{hi:.0%})")
+        print(f"| {row['condition']} | {sides[0]} | {sides[1]} | {row['difference_points']:+.1f} | {row['p']:.3g} |")
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=1) + "\n")
+        args.json.write_text(json.dumps(result, indent=1) + "\n")
 
 
 if __name__ == "__main__":
