@@ -184,6 +184,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--width", type=int, default=None, help="render/sensor width (default 346)")
     run.add_argument("--height", type=int, default=None, help="render/sensor height (default 260)")
     run.add_argument(
+        "--env-kwarg",
+        action="append",
+        default=None,
+        metavar="NAME=VALUE",
+        help="another env argument, VALUE as JSON, e.g. dvs_noise=false (repeatable; recorded in results.json)",
+    )
+    run.add_argument(
         "--max-episode-steps",
         type=_positive_steps,
         default=None,

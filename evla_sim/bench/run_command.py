@@ -52,6 +52,7 @@ def check_run_args(args: argparse.Namespace) -> None:
         UsageError: naming the flag, the bad value and what is allowed.
     """
     _check_run_numbers(args)
+    parse_env_kwargs(args.env_kwarg)
     preset = _run_preset(args)
     _check_run_envs(args, preset)
     _check_run_policies(args, preset)
@@ -110,12 +111,52 @@ def _run_preset(args: argparse.Namespace):
         raise UsageError(f"--lux {' '.join(f'{x:g}' for x in args.lux)}: {err}") from None
 
 
+_ENV_KWARG_FLAGS = {
+    "lux": "--preset/--lux (each condition sets it)",
+    "exposure_s": "--preset (each condition sets it)",
+    "width": "--width",
+    "height": "--height",
+    "max_episode_steps": "--max-episode-steps",
+}
+"""Env arguments that ``--env-kwarg`` refuses, with the flag that sets each."""
+
+
+def parse_env_kwargs(items: list[str] | None) -> dict:
+    """``--env-kwarg NAME=VALUE`` items as a dict: VALUE is read as JSON (``false``, ``0.5``,
+    ``{"dvs": {"threshold_on": 0.3}}``), or kept as the plain string if it is not JSON.
+
+    Raises:
+        UsageError: an item without ``=``, a name given twice, or a name another flag sets.
+    """
+    import json
+
+    kwargs: dict = {}
+    for item in items or []:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not name.isidentifier():
+            raise UsageError(f"--env-kwarg {item!r}: give NAME=VALUE, e.g. dvs_noise=false")
+        if name in _ENV_KWARG_FLAGS:
+            raise UsageError(f"--env-kwarg {item!r}: {name} is set by {_ENV_KWARG_FLAGS[name]}, not here")
+        if name in kwargs:
+            raise UsageError(f"--env-kwarg {item!r}: {name} is given twice; give it once")
+        try:
+            kwargs[name] = json.loads(text)
+        except json.JSONDecodeError:
+            kwargs[name] = text
+    return kwargs
+
+
 def _run_env_kwargs(args: argparse.Namespace) -> dict:
-    """The env arguments ``evla-bench run`` was given (``--width``, ``--height``, ``--max-episode-steps``)."""
+    """The env arguments ``evla-bench run`` was given (``--env-kwarg``, ``--width``,
+    ``--height``, ``--max-episode-steps``)."""
     return {
-        k: v
-        for k, v in (("width", args.width), ("height", args.height), ("max_episode_steps", args.max_episode_steps))
-        if v is not None
+        **parse_env_kwargs(getattr(args, "env_kwarg", None)),
+        **{
+            k: v
+            for k, v in (("width", args.width), ("height", args.height), ("max_episode_steps", args.max_episode_steps))
+            if v is not None
+        },
     }
 
 
@@ -128,8 +169,9 @@ def _make_run_env(args: argparse.Namespace, task: str):
 
     try:
         return gym.make(task, **_run_env_kwargs(args))
-    except ValueError as err:
+    except (ValueError, TypeError) as err:  # TypeError: an argument the env does not take
         given = [f"--{k} {v}" for k, v in (("width", args.width), ("height", args.height)) if v is not None]
+        given += [f"--env-kwarg {item}" for item in getattr(args, "env_kwarg", None) or []]
         flags = " ".join(given) or "the env arguments"
         raise UsageError(f"{flags}: {task} refuses {'them' if len(given) > 1 else 'it'}: {err}") from None
 

@@ -205,6 +205,38 @@ def test_run_names_both_frame_flags_when_the_env_refuses_them(capsys, monkeypatc
     assert line.startswith("--width 5000 --height 64: EVLA/PickPlace-v0 refuses them: ") and "got 5000x64" in line
 
 
+@pytest.mark.parametrize(
+    "item, message",
+    [
+        ("dvs_noise", "--env-kwarg 'dvs_noise': give NAME=VALUE, e.g. dvs_noise=false"),
+        ("lux=5", "--env-kwarg 'lux=5': lux is set by --preset/--lux (each condition sets it), not here"),
+        ("width=64", "--env-kwarg 'width=64': width is set by --width, not here"),
+        ("dvs_noise=no", "--env-kwarg dvs_noise=no: EVLA/PickPlace-v0 refuses it: dvs_noise must be True or False"),
+        ("colour=1", "--env-kwarg colour=1: EVLA/PickPlace-v0 refuses it: "),
+    ],
+)
+def test_run_refuses_a_bad_env_kwarg_naming_it(item, message, capsys, monkeypatch, tmp_path):
+    assert refused(capsys, monkeypatch, tmp_path, "--env-kwarg", item).startswith(message)
+
+
+def test_run_refuses_an_env_kwarg_given_twice(capsys, monkeypatch, tmp_path):
+    line = refused(capsys, monkeypatch, tmp_path, "--env-kwarg", "dvs_noise=false", "--env-kwarg", "dvs_noise=true")
+    assert line == "--env-kwarg 'dvs_noise=true': dvs_noise is given twice; give it once"
+
+
+def test_run_passes_env_kwargs_to_every_episode_and_records_them(tmp_path):
+    """``--env-kwarg`` values are JSON (false is a bool, not the string "false") and reach the env."""
+    out = tmp_path / "run"
+    argv = ["run", "--preset", "smoke", "--no-progress", "--executor", "inprocess", "--configs", "0", "--lux", "20",
+            "--width", "86", "--height", "64", "--max-episode-steps", "5", "--policy", "scripted_expert",
+            "--env-kwarg", "dvs_noise=false", "--env-kwarg", 'sensor_overrides={"dvs": {"threshold_on": 0.3}}',
+            "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    (record,) = json.loads((out / "results.json").read_text())["records"]
+    assert record["env_kwargs"]["dvs_noise"] is False
+    assert record["env_kwargs"]["sensor_overrides"] == {"dvs": {"threshold_on": 0.3}}
+
+
 def test_run_refuses_a_bad_argument_with_exit_2_and_no_traceback(tmp_path):
     out = run_cli("run", "--preset", "smoke", "--random", "-3", "--out", str(tmp_path / "never"))
     assert out.returncode == 2 and "Traceback" not in out.stderr and not (tmp_path / "never").exists()
