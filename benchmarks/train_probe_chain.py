@@ -8,8 +8,11 @@ exists is skipped, so a killed chain resumes where it stopped.
 
     python benchmarks/train_probe_chain.py --suffix 200lux_dart --dataset data/pickplace-200lux-dart
     python benchmarks/train_probe_chain.py --suffix 200lux_dart --dataset data/... --only image
+    python benchmarks/train_probe_chain.py --suffix 200lux --dataset data/... --only events
 
-Policies: ``image_only_<suffix>``, ``adapter_<suffix>_events``, ``adapter_<suffix>``.
+Policies: ``image_only_<suffix>``, ``adapter_<suffix>_events``, ``adapter_<suffix>``; with
+``--only events`` instead ``events_only_<suffix>`` (the event frame alone through the same CNN,
+4000 steps from random weights, as image only: what the events carry without the APS frame).
 """
 
 from __future__ import annotations
@@ -48,6 +51,17 @@ def stages(suffix: str) -> list[dict]:
             "init": events,
         },
     ]
+
+
+def events_only(suffix: str) -> dict:
+    """The events-only diagnostic: image only's recipe with the event frame as its one image."""
+    return {
+        "name": f"events_only_{suffix}",
+        "fusion": "events",
+        "steps": 4000,
+        "config": {**REPLAN, **CNN},
+        "init": None,
+    }
 
 
 def train(stage: dict, datasets: list[str], threads: int | None) -> None:
@@ -91,11 +105,18 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--suffix", required=True, help="the policies' names end in it")
     p.add_argument("--dataset", nargs="+", required=True, help="evla-record dataset folders")
-    p.add_argument("--only", choices=("image", "adapter"), default=None, help="image only, or the adapter stages")
+    p.add_argument(
+        "--only",
+        choices=("image", "adapter", "events"),
+        default=None,
+        help="image only, the adapter stages, or the events-only diagnostic",
+    )
     p.add_argument("--threads", type=int, default=None, help="torch threads per training")
     args = p.parse_args()
     chain = stages(args.suffix)
     chain = chain[:1] if args.only == "image" else chain[1:] if args.only == "adapter" else chain
+    if args.only == "events":
+        chain = [events_only(args.suffix)]
     RECIPES.mkdir(parents=True, exist_ok=True)
     for stage in chain:
         train(stage, args.dataset, args.threads)

@@ -156,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_rerun_arguments(expert)
     expert.set_defaults(func=run_expert)
 
-    from evla_sim.bench.sweeps.presets import PRESETS
+    from evla_sim.bench.paper.evaluations import PRESETS
 
     run = sub.add_parser("run", help="a sweep of the paper's conditions: tables, heatmap, JSON/CSV results")
     run.add_argument("--preset", default="main", help=f"one of: {', '.join(PRESETS)}")

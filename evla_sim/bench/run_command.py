@@ -97,7 +97,7 @@ def _check_run_numbers(args: argparse.Namespace) -> None:
 
 def _run_preset(args: argparse.Namespace):
     """The preset of ``--preset``, cut to ``--lux``; UsageError naming the flag otherwise."""
-    from evla_sim.bench.sweeps.presets import get_preset
+    from evla_sim.bench.paper.evaluations import get_preset
 
     try:
         preset = get_preset(args.preset)

@@ -6,6 +6,7 @@ import dataclasses
 import sys
 
 from evla_sim.bench.paper import study
+from evla_sim.bench.sweeps.presets import GENERAL_PRESETS
 
 TINY_CONFIG = {
     "image_height": 24, "image_width": 32, "vit_dim": 32, "vit_depth": 2, "vit_heads": 2, "patch_size": 8,
@@ -18,7 +19,7 @@ POLICY = study.PolicyPlan(
 )
 EVALUATION = study.EvaluationPlan(
     "tiny_eval",
-    "smoke",
+    GENERAL_PRESETS["smoke"],
     ("tiny_image", "scripted_expert"),
     seeds=(0,),
     lux=(200.0,),

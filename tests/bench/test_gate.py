@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from evla_sim.bench.cli import main
-from evla_sim.bench.sweeps.presets import get_preset
+from evla_sim.bench.sweeps.presets import GENERAL_PRESETS
 from evla_sim.bench.sweeps.run_sweep import run_sweep
 
 BASELINE = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "baselines" / "smoke_expert"
@@ -32,7 +32,7 @@ def test_a_broken_policy_fails_the_gate(tmp_path, capsys):
     )
     # same cells as the baseline; episodes cut at 5 steps (the still arm would only time out)
     run_sweep(
-        get_preset("smoke"),
+        GENERAL_PRESETS["smoke"],
         [str(recipe)],
         tmp_path / "broken",
         configs=list(range(10)),

@@ -16,9 +16,13 @@ import psutil
 import pytest
 
 from evla_sim.bench.paper import paper_comparison
+from evla_sim.bench.paper.evaluations import BLUR, LOWLIGHT
 from evla_sim.bench.paper.pipeline import Pipeline, PipelineError
 from evla_sim.bench.paper.stamps import STAMP, Layout, locked, read_stamp, write_stamp
+from evla_sim.bench.sweeps.presets import GENERAL_PRESETS
 from tests.bench.pipeline_study import TINY_STUDY, with_steps
+
+SMOKE = GENERAL_PRESETS["smoke"]
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -140,7 +144,7 @@ def test_a_sweep_with_failed_episodes_stays_partial_and_its_resume_retries_them(
         "checkpoint": None, "entry_point": "tests.bench.probe_policy:make_flaky", "options": {"fail_if": str(flag)},
     }  # fmt: skip
     (tmp_path / "policies" / "flaky.json").write_text(json.dumps(recipe))
-    plan = study.EvaluationPlan("flaky_eval", "smoke", ("flaky",), seeds=(0,), lux=(200.0,), configs=(0, 1))
+    plan = study.EvaluationPlan("flaky_eval", SMOKE, ("flaky",), seeds=(0,), lux=(200.0,), configs=(0, 1))
     pipeline = Pipeline(tmp_path, study.Study((), (), (plan,)), progress=False)
     pipeline._use_recipes_here()
     with pytest.raises(PipelineError, match="flaky_eval: 2 of 2 episodes failed .* stays partial"):
@@ -170,7 +174,7 @@ def test_the_tables_stage_reports_an_unfinished_sweep_as_partial(tmp_path):
     }  # fmt: skip
     (tmp_path / "policies" / "still.json").write_text(json.dumps(recipe))
     plan = study.EvaluationPlan(
-        "lowlight", "smoke", ("still",), seeds=(0,), lux=(200.0,), configs=(0, 1), max_episode_steps=3
+        "lowlight", SMOKE, ("still",), seeds=(0,), lux=(200.0,), configs=(0, 1), max_episode_steps=3
     )
     pipeline = Pipeline(tmp_path, study.Study((), (), (plan,)), progress=False)
     pipeline._use_recipes_here()
@@ -207,7 +211,7 @@ def test_an_interrupted_sweep_keeps_its_time_in_the_partial_stamp(tmp_path, monk
         raise KeyboardInterrupt
 
     monkeypatch.setattr(run_sweep.Sweep, "run", interrupted)
-    plan = study.EvaluationPlan("lowlight", "smoke", ("scripted_expert",), seeds=(0,), lux=(200.0,), configs=(0,))
+    plan = study.EvaluationPlan("lowlight", SMOKE, ("scripted_expert",), seeds=(0,), lux=(200.0,), configs=(0,))
     pipeline = Pipeline(tmp_path, study.Study((), (), (plan,)), progress=False)
     folder = tmp_path / "benchmarks" / "results" / "lowlight"
     for run in (1, 2):
@@ -257,10 +261,8 @@ def test_the_blur_table_keys_the_sweep_by_exposure_not_lux(tmp_path):
     each episode's exposure, so its columns are the paper's 100 .. 1000 ms."""
     from dataclasses import asdict
 
-    from evla_sim.bench.sweeps.presets import get_preset
-
     records = []
-    for condition in get_preset("blur").conditions:
+    for condition in BLUR.conditions:
         job = {"policy": "adapter", "variant": {"label": ""}, "condition": asdict(condition)}
         records.append({"job": job, "is_success": condition.exposure_s <= 0.3, "status": "ok", "score": 1.0})
     (tmp_path / "blur").mkdir()
@@ -371,7 +373,7 @@ def test_an_evaluation_cuts_its_presets_tasks_and_names_one_the_preset_lacks(tmp
     blur = study.PAPER_STUDY.evaluation("blur")
     assert pipeline.preset(blur).tasks == ("EVLA/PickPlace-v0",)
     assert "tasks" in blur.to_dict() and "tasks" not in study.PAPER_STUDY.evaluation("lowlight").to_dict()
-    wrong = study.EvaluationPlan("x", "lowlight", ("image_only",), tasks=("EVLA/Sorting-v0",))
+    wrong = study.EvaluationPlan("x", LOWLIGHT, ("image_only",), tasks=("EVLA/Sorting-v0",))
     with pytest.raises(ValueError, match=r"preset 'lowlight' has no task \['EVLA/Sorting-v0'\]"):
         pipeline.preset(wrong)
 

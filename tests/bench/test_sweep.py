@@ -6,7 +6,8 @@ import os
 
 import pytest
 
-from evla_sim.bench.sweeps.presets import Condition, Preset, get_preset
+from evla_sim.bench.paper.evaluations import get_preset
+from evla_sim.bench.sweeps.presets import Condition, Preset
 from evla_sim.bench.sweeps.run_sweep import Sweep, run_sweep
 from evla_sim.bench.sweeps.sweep import execute, execution_order, plan_jobs, run_job
 from evla_sim.records import ResultsFile
@@ -199,7 +200,9 @@ def test_a_malformed_results_file_names_the_line(tmp_path):
 
 
 def test_unknown_names_list_what_exists():
-    with pytest.raises(ValueError, match="unknown preset 'dark'; available: main, smoke, lowlight, extreme, blur"):
+    with pytest.raises(
+        ValueError, match="unknown preset 'dark'; available: main, smoke, competence, lowlight, extreme, blur"
+    ):
         get_preset("dark")
     with pytest.raises(ValueError, match="unknown executor 'slurm'; available: inprocess, pool, ray"):
         execute([], "slurm", print)
@@ -219,6 +222,15 @@ def test_presets_mirror_the_paper():
     assert [c.exposure_s for c in blur] == [0.1, 0.2, 0.3, 0.4, 0.5, 1.0]
     assert all(abs(c.lux * c.exposure_s - 2.0) < 1e-9 for c in blur)  # brightness of 200 lux x 10 ms
     assert len(get_preset("windows").variants) == 6 and len(get_preset("representations").variants) == 4
+
+
+def test_every_paper_table_runs_a_preset_evla_bench_run_takes_by_its_name():
+    """A table's preset is defined beside its evaluation, once: ``--preset NAME`` runs the same one."""
+    from evla_sim.bench.paper.evaluations import EVALUATIONS
+
+    for plan in EVALUATIONS:
+        assert get_preset(plan.preset.name) is plan.preset, plan.name
+    assert get_preset("blur").tasks == ("EVLA/PickPlace-v0", "EVLA/Sorting-v0")
 
 
 def test_rerun_dir_saves_one_recording_per_episode_or_per_failure(tmp_path):

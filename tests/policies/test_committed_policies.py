@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 from safetensors.torch import load_file
 
+from evla_sim.bench.paper.evaluations import WINDOWS
 from evla_sim.bench.paper.study import PAPER_STUDY
-from evla_sim.bench.sweeps.presets import Condition, Preset, get_preset
+from evla_sim.bench.sweeps.presets import Condition, Preset
 from evla_sim.bench.sweeps.run_sweep import run_sweep
 from evla_sim.events import EventFrameSpec
 from evla_sim.policies import available_recipes, load_recipe
@@ -66,7 +67,7 @@ def _untrained_events_recipe(folder: Path) -> str:
 def test_each_fusion_mode_drives_the_env_through_evla_bench(tmp_path):
     """Three steps per episode at 86x64, two window variants: the event-reading policies are
     handed each variant's frame (its results row says which), the image-only one is noted."""
-    variants = get_preset("windows").variants[:2]
+    variants = WINDOWS.variants[:2]
     preset = Preset("two-windows", "two window variants", (Condition("200 lux", 200.0),), variants=variants)
     events = _untrained_events_recipe(tmp_path)
     kinds = {**LEARNED, events: "events"}

@@ -1,6 +1,8 @@
-"""The paper's tables as the study's evaluations, each defined once: the sweep that scores it
-(preset, policies, configurations, seeds, episode cut) and the paper's numbers it is compared
-with (title, levels, success % per method, and the pairs of methods its claims rest on).
+"""The paper's tables as the study's evaluations, each defined once, in one place: the preset it
+runs (its columns and rows), the sweep that scores it (policies, configurations, seeds, episode
+cut) and the paper's numbers it is compared with (title, levels, success % per method, and the
+pairs of methods its claims rest on). :func:`get_preset` looks up these presets and the general
+ones of :mod:`evla_sim.bench.sweeps.presets` (``evla-bench run --preset NAME``).
 
 :mod:`evla_sim.bench.paper.paper_comparison` puts the sim's results beside the paper's,
 :mod:`evla_sim.bench.paper.significance` tests the pairs, and
@@ -16,6 +18,14 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from evla_sim.bench.sweeps.presets import (
+    GENERAL_PRESETS,
+    Condition,
+    Preset,
+    Variant,
+    blur_conditions,
+    lux_conditions,
+)
 from evla_sim.envs import STUDY_EPISODE_STEPS
 
 PICK_PLACE = "EVLA/PickPlace-v0"
@@ -81,7 +91,7 @@ class EvaluationPlan:
     not of its inputs' hash)."""
 
     name: str
-    preset: str
+    preset: Preset
     policies: tuple[str, ...]
     seeds: tuple[int, ...] = (0, 1)
     variants: tuple[str, ...] = ()
@@ -92,16 +102,54 @@ class EvaluationPlan:
     paper: PaperTable | None = None
 
     def to_dict(self) -> dict:
-        """What the sweep runs (all fields but ``paper``; ``tasks`` only when it cuts the
-        preset's, so the inputs of the evaluations that run all of them hash as before)."""
+        """What the sweep runs (all fields but ``paper``; the preset by its name, whose contents
+        the evaluation's inputs hold on their own; ``tasks`` only when it cuts the preset's, so
+        the inputs of the evaluations that run all of them hash as before)."""
         out = asdict(self)
         del out["paper"]
+        out["preset"] = self.preset.name
         if not self.tasks:
             del out["tasks"]
         return out
 
 
 _TAB1_LUX = (75, 40, 35, 30, 25, 20)
+_BLUR_MS = (100, 200, 300, 400, 500, 1000)
+
+LOWLIGHT = Preset("lowlight", "paper Tab. 1: 75 .. 20 lux", lux_conditions(*_TAB1_LUX))
+OOD = Preset(
+    "ood",
+    "paper Tab. 2: the training illuminance (200 lux) and unseen ones",
+    (Condition("200 lux (train)", 200.0),) + lux_conditions(100, 75, 40, 30, 20),
+)
+BLUR = Preset(
+    "blur",
+    "paper Tab. 3: exposure 100-1000 ms, lux lowered to keep 200 lux x 10 ms of light",
+    blur_conditions(*_BLUR_MS),
+    tasks=("EVLA/PickPlace-v0", "EVLA/Sorting-v0"),
+)
+EXTREME = Preset("extreme", "paper Tab. S1: 15 .. 2 lux", lux_conditions(15, 10, 8, 6, 4, 2))
+WINDOWS = Preset(
+    "windows",
+    "paper Tab. 4: fixed-duration vs recent-count event windows",
+    lux_conditions(*_TAB1_LUX),
+    variants=tuple(
+        [Variant(f"{ms} ms window", {"window": "fixed_duration", "window_size": ms * 1000}) for ms in (5, 20, 40)]
+        + [Variant(f"{n} events", {"window": "recent_count", "window_size": n}) for n in (500, 2000, 4000)]
+    ),
+)
+REPRESENTATIONS = Preset(
+    "representations",
+    "paper Tab. S4: event representations",
+    lux_conditions(75, 40, 30, 20),
+    variants=tuple(
+        Variant(name.replace("_", " "), {"representation": name})
+        for name in ("voxel_grid", "time_surface", "polarity_sum", "count")
+    ),
+)
+"""Tab. S4 as variants: one policy reading each representation (``evla-bench run --preset
+representations``); the study's ``representations`` evaluation scores one adapter trained per
+representation instead, as the paper did, in the ``lowlight`` preset."""
 _ADAPTER_TAB1 = (100, 100, 95, 90, 90, 90)
 _MIX_PAIRS = (("adapter", "image_only"), ("overlay", "image_only"), ("adapter", "overlay"))
 
@@ -124,10 +172,10 @@ def _task_rows(short: str, image, overlay, adapter, expert: bool = True) -> dict
 
 
 def _task_lowlight(task: str, short: str, label: str, image, overlay, adapter) -> EvaluationPlan:
-    """Tab. S5's half for one task: its own policies in its ``short`` preset at 75 .. 20 lux."""
+    """Tab. S5's half for one task: its own policies in its own preset ``short`` at 75 .. 20 lux."""
     return EvaluationPlan(
         short,
-        short,
+        Preset(short, f"paper Tab. S5: {label}, 75 .. 20 lux", lux_conditions(*_TAB1_LUX), tasks=(task,)),
         (f"image_only_{short}", f"overlay_{short}", f"adapter_{short}", "scripted_expert"),
         max_episode_steps=STUDY_EPISODE_STEPS[task],
         paper=PaperTable(
@@ -142,7 +190,7 @@ def _task_lowlight(task: str, short: str, label: str, image, overlay, adapter) -
 EVALUATIONS: tuple[EvaluationPlan, ...] = (
     EvaluationPlan(
         "lowlight",
-        "lowlight",
+        LOWLIGHT,
         ("image_only", "image_augment", "image_enhance", "overlay", "adapter", "scripted_expert"),
         paper=PaperTable(
             "Tab. 1: low light (trained on 200/100/75/40 lux)",
@@ -160,7 +208,7 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
     ),
     EvaluationPlan(
         "ood",
-        "ood",
+        OOD,
         ("image_only_200lux", "overlay_200lux", "adapter_200lux", "scripted_expert"),
         paper=PaperTable(
             "Tab. 2: out of distribution (trained on 200 lux only)",
@@ -184,12 +232,12 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
     # it reads the physics state only, which the exposure does not change.
     EvaluationPlan(
         "blur",
-        "blur",
+        BLUR,
         ("image_only", "overlay", "adapter"),
         tasks=(PICK_PLACE,),
         paper=PaperTable(
             "Tab. 3: motion blur (exposure 100-1000 ms at 200 lux x 10 ms of light; trained without blur)",
-            (100, 200, 300, 400, 500, 1000),
+            _BLUR_MS,
             {
                 "image_only": ("Image only", (100, 85, 40, 30, 15, 0)),
                 "overlay": ("Overlay", (100, 100, 90, 60, 60, 20)),
@@ -202,13 +250,13 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
     # Tab. 3's Sorting columns: the Sorting policies (trained without blur) in the same sweep.
     EvaluationPlan(
         "blur_sorting",
-        "blur",
+        BLUR,
         ("image_only_sorting", "overlay_sorting", "adapter_sorting"),
         tasks=(SORTING,),
         max_episode_steps=STUDY_EPISODE_STEPS[SORTING],
         paper=PaperTable(
             "Tab. 3: motion blur, Sorting (exposure 100-1000 ms at 200 lux x 10 ms of light; trained without blur)",
-            (100, 200, 300, 400, 500, 1000),
+            _BLUR_MS,
             _task_rows(
                 "sorting",
                 (77.5, 75, 52.5, 32.5, 20, 5),
@@ -238,7 +286,7 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
     ),
     EvaluationPlan(
         "extreme",
-        "extreme",
+        EXTREME,
         ("overlay", "adapter", "scripted_expert"),
         paper=PaperTable(
             "Tab. S1: below 20 lux",
@@ -253,7 +301,7 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
     # Tab. 4 retrained one adapter per window; here the 2000-event adapter reads each window.
     EvaluationPlan(
         "windows",
-        "windows",
+        WINDOWS,
         ("adapter",),
         variants=("2000 events", "500 events", "4000 events", "20 ms window"),
         paper=PaperTable(
@@ -273,7 +321,7 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
     # row is ``adapter``, already scored at these levels by ``lowlight``.
     EvaluationPlan(
         "representations",
-        "lowlight",
+        LOWLIGHT,
         ("adapter_polarity_sum", "adapter_time_surface", "adapter_voxel_grid"),
         paper=PaperTable(
             "Tab. S4: event representations (one adapter trained per representation)",
@@ -288,3 +336,29 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
         ),
     ),
 )
+
+
+PRESETS: dict[str, Preset] = {
+    **GENERAL_PRESETS,
+    **{p.name: p for p in (LOWLIGHT, EXTREME, BLUR, OOD, WINDOWS, REPRESENTATIONS)},
+    **{plan.preset.name: plan.preset for plan in EVALUATIONS},
+}
+"""Every preset ``evla-bench run --preset`` takes: the general ones and the paper tables'."""
+
+
+def get_preset(name: str) -> Preset:
+    """The preset named ``name`` (:data:`PRESETS`); ValueError listing the known ones otherwise."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+def _check_presets() -> None:
+    """Two presets of one name must be one preset (a table's plans share it, never redefine it)."""
+    seen: dict[str, Preset] = {}
+    for preset in (*GENERAL_PRESETS.values(), *(plan.preset for plan in EVALUATIONS)):
+        if seen.setdefault(preset.name, preset) != preset:
+            raise ValueError(f"two different presets are named {preset.name!r}")
+
+
+_check_presets()

@@ -74,21 +74,19 @@ class StudyState:
     def preset(self, plan: study.EvaluationPlan):
         """The evaluation's preset, cut to its ``variants``, ``lux`` and ``tasks`` (ValueError
         naming a label, level or task the preset lacks)."""
-        from evla_sim.bench.sweeps.presets import get_preset
-
-        preset = get_preset(plan.preset)
+        preset = plan.preset
         if plan.lux:
             preset = preset.with_lux(plan.lux)
         if plan.tasks:
             missing = [t for t in plan.tasks if t not in preset.tasks]
             if missing:
-                raise ValueError(f"preset {plan.preset!r} has no task {missing}; its tasks: {list(preset.tasks)}")
+                raise ValueError(f"preset {plan.preset.name!r} has no task {missing}; its tasks: {list(preset.tasks)}")
             preset = dataclasses.replace(preset, tasks=tuple(t for t in preset.tasks if t in plan.tasks))
         if plan.variants:
             labels = {v.label: v for v in preset.variants}
             missing = [v for v in plan.variants if v not in labels]
             if missing:
-                raise ValueError(f"preset {plan.preset!r} has no variant {missing}; its variants: {list(labels)}")
+                raise ValueError(f"preset {plan.preset.name!r} has no variant {missing}; its variants: {list(labels)}")
             preset = dataclasses.replace(preset, variants=tuple(labels[v] for v in plan.variants))
         return preset
 

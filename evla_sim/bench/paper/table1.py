@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from evla_sim.bench.sweeps.presets import get_preset
+from evla_sim.bench.paper.evaluations import LOWLIGHT
 
 POLICIES: tuple[str, ...] = ("image_only", "overlay", "adapter", "scripted_expert")
 LUX: tuple[float, ...] = (75.0, 40.0, 30.0, 20.0)
@@ -38,7 +38,7 @@ def run(
     from evla_sim.bench.sweeps.run_sweep import Sweep
 
     sweep = Sweep(
-        get_preset("lowlight").with_lux(lux),
+        LOWLIGHT.with_lux(lux),
         tuple(POLICIES),
         configs=configs,
         seeds=seeds,

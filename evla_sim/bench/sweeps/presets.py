@@ -1,4 +1,4 @@
-"""Named sweeps that mirror the paper's tables.
+"""Named sweeps: what a preset is, and the presets that are no paper table.
 
 A preset fixes the columns (conditions: lux and exposure) and the rows (policy variants: changes
 to the event frame the policy reads, such as the window or the representation, applied to every
@@ -59,72 +59,29 @@ class Preset:
         return dataclasses.replace(self, conditions=tuple(c for c in self.conditions if c.lux in lux))
 
 
-def _lux(*levels: float) -> tuple[Condition, ...]:
+def lux_conditions(*levels: float) -> tuple[Condition, ...]:
+    """One column per illuminance (lux), at the default 10 ms exposure."""
     return tuple(Condition(f"{lx:g} lux", float(lx)) for lx in levels)
 
 
-def _blur(*exposures_ms: float) -> tuple[Condition, ...]:
+def blur_conditions(*exposures_ms: float) -> tuple[Condition, ...]:
+    """One column per APS exposure (ms), the light lowered to keep :data:`REFERENCE_LUX_S`: the
+    frames stay as bright and blur more."""
     return tuple(Condition(f"{ms:g} ms", REFERENCE_LUX_S / (ms / 1000.0), ms / 1000.0) for ms in exposures_ms)
 
 
-PRESETS: dict[str, Preset] = {
+GENERAL_PRESETS: dict[str, Preset] = {
     p.name: p
     for p in (
-        Preset("main", "the main job: 200, 75, 40 and 20 lux", _lux(200, 75, 40, 20)),
-        Preset("smoke", "a quick check (CI): 200 and 20 lux", _lux(200, 20)),
-        Preset("lowlight", "paper Tab. 1: 75 .. 20 lux", _lux(75, 40, 35, 30, 25, 20)),
-        Preset("extreme", "paper Tab. S1: 15 .. 2 lux", _lux(15, 10, 8, 6, 4, 2)),
-        Preset(
-            "blur",
-            "paper Tab. 3: exposure 100-1000 ms, lux lowered to keep 200 lux x 10 ms of light",
-            _blur(100, 200, 300, 400, 500, 1000),
-            tasks=("EVLA/PickPlace-v0", "EVLA/Sorting-v0"),
-        ),
-        Preset(
-            "ood",
-            "paper Tab. 2: the training illuminance (200 lux) and unseen ones",
-            (Condition("200 lux (train)", 200.0),) + _lux(100, 75, 40, 30, 20),
-        ),
-        Preset(
-            "windows",
-            "paper Tab. 4: fixed-duration vs recent-count event windows",
-            _lux(75, 40, 35, 30, 25, 20),
-            variants=tuple(
-                [
-                    Variant(f"{ms} ms window", {"window": "fixed_duration", "window_size": ms * 1000})
-                    for ms in (5, 20, 40)
-                ]
-                + [Variant(f"{n} events", {"window": "recent_count", "window_size": n}) for n in (500, 2000, 4000)]
-            ),
-        ),
-        Preset(
-            "representations",
-            "paper Tab. S4: event representations",
-            _lux(75, 40, 30, 20),
-            variants=tuple(
-                Variant(name.replace("_", " "), {"representation": name})
-                for name in ("voxel_grid", "time_surface", "polarity_sum", "count")
-            ),
-        ),
-        Preset(
-            "sorting", "paper Tab. S5: Sorting, 75 .. 20 lux", _lux(75, 40, 35, 30, 25, 20), tasks=("EVLA/Sorting-v0",)
-        ),
-        Preset(
-            "stacking",
-            "paper Tab. S5: Stacking, 75 .. 20 lux",
-            _lux(75, 40, 35, 30, 25, 20),
-            tasks=("EVLA/Stacking-v0",),
-        ),
+        Preset("main", "the main job: 200, 75, 40 and 20 lux", lux_conditions(200, 75, 40, 20)),
+        Preset("smoke", "a quick check (CI): 200 and 20 lux", lux_conditions(200, 20)),
         Preset(
             "competence",
             "closed-loop competence of the learned policies: their training light and the dark",
-            _lux(200, 75, 25, 20),
+            lux_conditions(200, 75, 25, 20),
         ),
     )
 }
-
-
-def get_preset(name: str) -> Preset:
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
-    return PRESETS[name]
+"""The presets that are no paper table; each paper table's preset is defined with its
+evaluation and the paper's numbers in :mod:`evla_sim.bench.paper.evaluations`, whose
+``get_preset`` looks up both."""
