@@ -9,6 +9,9 @@ interval.
     python benchmarks/compare_probes.py \\
         benchmarks/results/competence/image_only_200lux_dart_200lux image_only_200lux_dart \\
         benchmarks/results/ood image_only_200lux
+    # the same episodes under another sensor setting, paired across illuminances:
+    python benchmarks/compare_probes.py benchmarks/results/competence/adapter_200lux_200lux_aps_as_20lux \
+        adapter_200lux benchmarks/results/ood adapter_200lux --match-lux 200=20
 """
 
 from __future__ import annotations
@@ -32,18 +35,42 @@ def records_of(folder: Path, policy: str) -> list[dict]:
     return [r for r in records if recipe_name(r["job"]["policy"]) == policy]
 
 
-def renamed(records: list[dict], like: list[dict]) -> list[dict]:
+def renamed(records: list[dict], like: list[dict], match_lux: dict[float, float] | None = None) -> list[dict]:
     """``records`` as cells of ``like``'s policy, each condition labelled as ``like``'s of the
-    same lux and exposure."""
+    same lux and exposure, or of the lux ``match_lux`` maps it to (``{200: 20}``: the new run's
+    200-lux episodes against the baseline's 20-lux ones); episodes at other levels are left out
+    when ``match_lux`` is given."""
     policy = like[0]["job"]["policy"]
     labels = {_light(r["job"]): r["job"]["condition"]["label"] for r in like}
     out = []
     for r in records:
         r = copy.deepcopy(r)
+        lux, exposure = _light(r["job"])
+        if match_lux is not None:
+            if lux not in match_lux:
+                continue
+            lux = match_lux[lux]
+            r["job"]["condition"] = {**r["job"]["condition"], "lux": lux}
         r["job"]["policy"] = policy
-        r["job"]["condition"]["label"] = labels.get(_light(r["job"]), r["job"]["condition"]["label"])
+        r["job"]["condition"]["label"] = labels.get((lux, exposure), r["job"]["condition"]["label"])
         out.append(r)
     return out
+
+
+def lux_pairs(items: list[str] | None) -> dict[float, float] | None:
+    """``--match-lux 200=20`` items as {new lux: baseline lux}; SystemExit naming a bad item."""
+    if not items:
+        return None
+    pairs = {}
+    for item in items:
+        new, sep, base = item.partition("=")
+        try:
+            pairs[float(new)] = float(base)
+        except ValueError:
+            raise SystemExit(f"--match-lux {item!r}: give NEW_LUX=BASELINE_LUX, e.g. 200=20") from None
+        if not sep:
+            raise SystemExit(f"--match-lux {item!r}: give NEW_LUX=BASELINE_LUX, e.g. 200=20")
+    return pairs
 
 
 def successes(records: list[dict], cell: tuple) -> tuple[int, int]:
@@ -59,11 +86,17 @@ def main() -> None:
     p.add_argument("baseline_folder", type=Path)
     p.add_argument("baseline_policy")
     p.add_argument("--json", type=Path, default=None, help="also write the comparison here")
+    p.add_argument(
+        "--match-lux",
+        nargs="+",
+        metavar="NEW=BASE",
+        help="pair the new run's episodes at NEW lux with the baseline's at BASE lux (e.g. 200=20)",
+    )
     args = p.parse_args()
     base = records_of(args.baseline_folder, args.baseline_policy)
     if not base:
         raise SystemExit(f"{args.baseline_folder} holds no episode of {args.baseline_policy!r}")
-    new = renamed(records_of(args.new_folder, args.new_policy), like=base)
+    new = renamed(records_of(args.new_folder, args.new_policy), like=base, match_lux=lux_pairs(args.match_lux))
     result = compare_records(new, base, new_path=args.new_folder, baseline_path=args.baseline_folder)
     print(f"| cell | {args.new_policy} | {args.baseline_policy} | difference (points) | p |")
     print("|---|---|---|---|---|")
