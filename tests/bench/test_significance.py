@@ -50,3 +50,28 @@ def test_exposure_levels_are_compared_mildest_first():
     rows = paired_comparison({"records": records}, "adapter", "image_only", unit="ms")
     assert [(r["level"], r["unit"]) for r in rows] == [(100.0, "ms"), (1000.0, "ms")]
     assert "| 100 ms |" in to_markdown({"blur": rows})
+
+
+def varied(policy, lux, config, score, variant):
+    out = record(policy, lux, config, score)
+    out["job"]["variant"]["label"] = variant
+    return out
+
+
+def test_each_variant_is_compared_on_its_own_and_the_survival_summary_names_where_it_fails():
+    """A table of sensor variants: one row per (variant, level), never episodes of two variants
+    pooled; the summary counts the variants under which the default row's sign holds at p < 0.05."""
+    from evla_sim.bench.paper.significance import survival
+
+    records = []
+    for c in range(10):
+        records += [varied("adapter", 20, c, 1.0, "a"), varied("image_only", 20, c, 0.0, "a")]
+        records += [varied("adapter", 20, c, 0.5 if c < 2 else 0.0, "b"), varied("image_only", 20, c, 0.0, "b")]
+    rows = paired_comparison({"records": records}, "adapter", "image_only")
+    assert [(r["variant"], r["n"], r["successes"]) for r in rows] == [("a", 10, 10), ("b", 10, 0)]
+    default = {**rows[0], "variant": "default (from lowlight)"}
+    (summary,) = survival([default, *rows])
+    assert summary["holds_under"] == ["a"] and summary["fails_under"] == ["b"]
+    text = to_markdown({"sensitivity": [default, *rows]})
+    assert "| `adapter` | `image_only` | b | 20 lux | 0 / 0 (of 10) |" in text
+    assert "it does not hold under b (1 of 2)" in text

@@ -6,18 +6,23 @@ ones of :mod:`evla_sim.bench.sweeps.presets` (``evla-bench run --preset NAME``).
 
 :mod:`evla_sim.bench.paper.paper_comparison` puts the sim's results beside the paper's,
 :mod:`evla_sim.bench.paper.significance` tests the pairs, and
-:mod:`evla_sim.bench.paper.pipeline` runs the sweeps. Paper: "E-VLA: Event-Augmented
-Vision-Language-Action Model for Dark and Blurred Scenes", Pick-Place, 20 real trials per cell.
-
-A table's columns are levels of one degradation: scene illuminance (``unit="lux"``, harsher
-when darker) or APS exposure time (``unit="ms"``, harsher when longer; the ``blur`` preset keeps
-lux x exposure at the well-lit 200 lux x 10 ms, so the frames stay as bright and blur more).
+:mod:`evla_sim.bench.paper.pipeline` runs the sweeps; :mod:`evla_sim.bench.paper.evaluation_plan`
+says what a table and an evaluation are. Paper: "E-VLA: Event-Augmented Vision-Language-Action
+Model for Dark and Blurred Scenes", Pick-Place, 20 real trials per cell.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-
+from evla_sim.bench.paper.evaluation_plan import (  # noqa: F401  (re-exported: the study's vocabulary)
+    PICK_PLACE,
+    SORTING,
+    STACKING,
+    UNITS,
+    EvaluationPlan,
+    PaperTable,
+    condition_level,
+    mildest_first,
+)
 from evla_sim.bench.sweeps.presets import (
     GENERAL_PRESETS,
     Condition,
@@ -27,91 +32,7 @@ from evla_sim.bench.sweeps.presets import (
     lux_conditions,
 )
 from evla_sim.envs import STUDY_EPISODE_STEPS
-
-PICK_PLACE = "EVLA/PickPlace-v0"
-SORTING = "EVLA/Sorting-v0"
-STACKING = "EVLA/Stacking-v0"
-
-
-UNITS: dict[str, str] = {
-    "lux": "scene illuminance (lux); harsher when lower",
-    "ms": "APS exposure time (ms); harsher when longer",
-}
-"""The degradations a table's columns can step through (module docstring)."""
-
-
-def condition_level(condition: dict, unit: str) -> float:
-    """A sweep condition's (``{"lux", "exposure_s", ...}``) level on a table's axis: its lux,
-    or its exposure in ms."""
-    if unit == "lux":
-        return float(condition["lux"])
-    if unit == "ms":
-        return round(1000.0 * float(condition["exposure_s"]), 6)
-    raise ValueError(f"unknown table unit {unit!r}; known: {', '.join(UNITS)}")
-
-
-def mildest_first(levels, unit: str) -> list[float]:
-    """``levels`` from the mildest to the harshest: lux descending, exposure ascending."""
-    return sorted(levels, reverse=unit == "lux")
-
-
-@dataclass(frozen=True)
-class PaperTable:
-    """One of the paper's tables: ``title``, its column ``levels`` in ``unit`` (a key of
-    :data:`UNITS`) and ``rows`` {sim row (a policy, or ``"policy / variant"``): (the paper's
-    label, its success % per level, or None: no paper row)}; ``rows_from`` {row: evaluation}
-    names rows another evaluation's sweep scored; ``comparisons`` the (policy, baseline) pairs
-    the paper's claims rest on."""
-
-    title: str
-    levels: tuple[float, ...]
-    rows: dict[str, tuple[str, tuple[float | None, ...] | None]]
-    rows_from: dict[str, str] = field(default_factory=dict)
-    comparisons: tuple[tuple[str, str], ...] = ()
-    unit: str = "lux"
-
-    def __post_init__(self):
-        if self.unit not in UNITS:
-            raise ValueError(f"PaperTable {self.title!r}: unknown unit {self.unit!r}; known: {', '.join(UNITS)}")
-        for row, (_, values) in self.rows.items():
-            if values is not None and len(values) != len(self.levels):
-                raise ValueError(
-                    f"PaperTable {self.title!r}: row {row!r} has {len(values)} values for {len(self.levels)} levels"
-                )
-
-
-@dataclass(frozen=True)
-class EvaluationPlan:
-    """An ``evla-bench run`` of ``preset`` for ``policies`` (recipe names) into
-    ``benchmarks/results/<name>``: the fixed configurations ``configs`` (None: all 10) x
-    ``seeds``, each episode cut at ``max_episode_steps`` (the study's cut,
-    :data:`evla_sim.envs.STUDY_EPISODE_STEPS`); ``variants`` keeps only the preset's rows of
-    those labels, ``lux`` its columns at those levels and ``tasks`` its tasks of those ids (all
-    if empty). ``paper``: the paper's table it reproduces (not part of what the sweep runs, so
-    not of its inputs' hash)."""
-
-    name: str
-    preset: Preset
-    policies: tuple[str, ...]
-    seeds: tuple[int, ...] = (0, 1)
-    variants: tuple[str, ...] = ()
-    max_episode_steps: int = STUDY_EPISODE_STEPS[PICK_PLACE]
-    lux: tuple[float, ...] = ()
-    configs: tuple[int, ...] | None = None
-    tasks: tuple[str, ...] = ()
-    paper: PaperTable | None = None
-
-    def to_dict(self) -> dict:
-        """What the sweep runs (all fields but ``paper``; the preset by its name, whose contents
-        the evaluation's inputs hold on their own; ``tasks`` only when it cuts the preset's, so
-        the inputs of the evaluations that run all of them hash as before)."""
-        out = asdict(self)
-        del out["paper"]
-        out["preset"] = self.preset.name
-        if not self.tasks:
-            del out["tasks"]
-        return out
-
+from evla_sim.sensors import ApsConfig, DvsConfig
 
 _TAB1_LUX = (75, 40, 35, 30, 25, 20)
 _BLUR_MS = (100, 200, 300, 400, 500, 1000)
@@ -152,6 +73,38 @@ representations``); the study's ``representations`` evaluation scores one adapte
 representation instead, as the paper did, in the ``lowlight`` preset."""
 _ADAPTER_TAB1 = (100, 100, 95, 90, 90, 90)
 _MIX_PAIRS = (("adapter", "image_only"), ("overlay", "image_only"), ("adapter", "overlay"))
+
+
+def _sensor_variants() -> tuple[Variant, ...]:
+    """The camera constants the study's conclusions could hang on, each moved one way and the
+    other from its default (:class:`~evla_sim.sensors.DvsConfig`, :class:`~evla_sim.sensors.ApsConfig`):
+    the DVS contrast threshold x0.8 / x1.2 (ON and OFF), its shot-noise rate x0.5 / x2, and the
+    APS black level -50 % / +50 % (where black clipping sets in)."""
+    dvs, aps = DvsConfig(), ApsConfig()
+    out = []
+    for factor in (0.8, 1.2):
+        fields = {
+            "threshold_on": round(dvs.threshold_on * factor, 6),
+            "threshold_off": round(dvs.threshold_off * factor, 6),
+        }
+        out.append(Variant(f"DVS threshold x{factor:g}", sensor={"dvs": fields}))
+    for factor in (0.5, 2.0):
+        fields = {"shot_noise_hz_at_1lux": round(dvs.shot_noise_hz_at_1lux * factor, 6)}
+        out.append(Variant(f"DVS shot noise x{factor:g}", sensor={"dvs": fields}))
+    for change in (-50, 50):
+        level = aps.black_level_dn * (1 + change / 100)
+        out.append(Variant(f"APS black level {change:+d} %", sensor={"aps": {"black_level_dn": level}}))
+    return tuple(out)
+
+
+SENSITIVITY = Preset(
+    "sensitivity",
+    "the conclusions under other sensor constants (evaluation only, no retraining): DVS threshold "
+    "x0.8 / x1.2, DVS shot noise x0.5 / x2, APS black level -/+50 %, at 40 and 20 lux",
+    lux_conditions(40, 20),
+    variants=_sensor_variants(),
+)
+"""Each row a sensor variant; the default sensor's row at these levels is ``lowlight``'s."""
 
 
 def _task_pairs(short: str) -> tuple[tuple[str, str], ...]:
@@ -314,6 +267,30 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
                 "adapter / 4000 events": ("4000 events", (100, 100, 85, 85, 75, 70)),
                 "adapter / 20 ms window": ("20 ms", (100, 85, 85, 80, 75, 70)),
             },
+        ),
+    ),
+    # Not a paper table: do Tab. 1's conclusions (the adapter against image only at 40 and 20
+    # lux) hold when the sensor's constants move? The default sensor's episodes are lowlight's.
+    EvaluationPlan(
+        "sensitivity",
+        SENSITIVITY,
+        ("image_only", "adapter"),
+        paper=PaperTable(
+            "The conclusions under other sensor constants (no paper table; the default sensor is Tab. 1's)",
+            (40, 20),
+            {
+                **{
+                    policy: (f"{label}, the default sensor (Tab. 1's episodes)", None)
+                    for policy, label in (("image_only", "Image only"), ("adapter", "Event adapter"))
+                },
+                **{
+                    f"{policy} / {variant.label}": (f"{label}, {variant.label} (no paper row)", None)
+                    for policy, label in (("image_only", "Image only"), ("adapter", "Event adapter"))
+                    for variant in SENSITIVITY.variants
+                },
+            },
+            rows_from={"image_only": "lowlight", "adapter": "lowlight"},
+            comparisons=(("adapter", "image_only"),),
         ),
     ),
     # Tab. S4 as the paper ran it: one adapter trained per representation, each reading its own

@@ -1,13 +1,17 @@
 """The paper's key comparisons, tested on matched episodes rather than read off the tables.
 
-For each evaluation in :data:`COMPARISONS` and each level of its table (lux, or exposure ms for
-Tab. 3), two policies are compared on the
+For each evaluation in :data:`COMPARISONS`, each of its rows' variants (an event window, a sensor
+constant) and each level of its table (lux, or exposure ms for Tab. 3), two policies are
+compared on the
 episodes both ran (the same task, condition, event-frame variant, fixed configuration and seed):
 the mean difference of their partial credit in points (0-100 per episode; a failed episode
 scores 0), its 95 % percentile-bootstrap interval, and the two-sided p of the exact sign-flip
 test of that difference (:func:`~evla_sim.bench.sweeps.stats.sign_flip_test`: exact up to 16
 non-zero differences, else 20,000 Monte-Carlo sign patterns). Successes of each are given too.
 Written by the pipeline's ``tables`` stage as ``benchmarks/results/significance.md`` and ``.json``.
+A table of several variants also says, per pair and level, under how many variants the
+difference holds at p < 0.05 with the sign it has with the default sensor and frame (the
+rows its ``rows_from`` evaluation scored, e.g. ``sensitivity``'s from ``lowlight``).
 """
 
 from __future__ import annotations
@@ -27,6 +31,13 @@ COMPARISONS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
     for plan in EVALUATIONS
     if plan.paper is not None and plan.paper.comparisons
 }
+DEFAULT_ROWS: dict[str, tuple[str, tuple[float, ...]]] = {
+    plan.name: (next(iter(plan.paper.rows_from.values())), plan.paper.levels)
+    for plan in EVALUATIONS
+    if plan.paper is not None and plan.paper.comparisons and plan.paper.rows_from
+}
+"""Per evaluation of several variants: the evaluation whose episodes are its default row (the
+default sensor and event frame), and the levels it compares there."""
 """Per evaluation: the (policy, baseline) pairs the paper's claims rest on (Tab. 1 and Tab. 3:
 the mix policies; Tab. 2: those trained at 200 lux only) and its table's unit, from its
 :class:`~evla_sim.bench.paper.evaluations.PaperTable`."""
@@ -55,12 +66,19 @@ def paired_comparison(results: dict, policy: str, baseline: str, unit: str = "lu
     ``baseline`` on their matched episodes of one sweep's results.json; empty when either has no
     episodes."""
     mine, theirs = _scores(results, policy, unit), _scores(results, baseline, unit)
-    by_level: dict[float, list[tuple]] = {}
+    by_cell: dict[tuple[str, float], list[tuple]] = {}
+    variants: list[str] = []  # in the sweep's order
     for key in sorted(set(mine) & set(theirs), key=str):
-        by_level.setdefault(mine[key][0], []).append((mine[key], theirs[key]))
+        by_cell.setdefault((key[2], mine[key][0]), []).append((mine[key], theirs[key]))
+    for record in results["records"]:
+        label = record["job"]["variant"]["label"]
+        if label not in variants and any(v == label for v, _ in by_cell):
+            variants.append(label)
     rows = []
-    for level in mildest_first(by_level, unit):
-        pairs = by_level[level]
+    for variant, level in (
+        (v, lv) for v in variants for lv in mildest_first({lv for u, lv in by_cell if u == v}, unit)
+    ):
+        pairs = by_cell[(variant, level)]
         diffs = np.array([a[1] - b[1] for a, b in pairs])
         lo, hi = bootstrap_mean_interval(diffs)
         p, how = sign_flip_test(diffs / 100.0)
@@ -68,6 +86,7 @@ def paired_comparison(results: dict, policy: str, baseline: str, unit: str = "lu
             {
                 "policy": policy,
                 "baseline": baseline,
+                "variant": variant,
                 "level": level,
                 "unit": unit,
                 "n": len(pairs),
@@ -90,7 +109,44 @@ def compare(results_dir: Path) -> dict[str, list[dict]]:
         path = Path(results_dir) / name / "results.json"
         if path.is_file():
             results = json.loads(path.read_text())
-            out[name] = [row for a, b in pairs for row in paired_comparison(results, a, b, unit)]
+            rows = [row for a, b in pairs for row in paired_comparison(results, a, b, unit)]
+            if name in DEFAULT_ROWS:
+                source, levels = DEFAULT_ROWS[name]
+                source_path = Path(results_dir) / source / "results.json"
+                if source_path.is_file():
+                    default = json.loads(source_path.read_text())
+                    found = [
+                        r for a, b in pairs for r in paired_comparison(default, a, b, unit) if r["level"] in levels
+                    ]
+                    rows = [{**r, "variant": f"default (from {source})"} for r in found] + rows
+            out[name] = rows
+    return out
+
+
+def survival(rows: list[dict]) -> list[dict]:
+    """Per (policy, baseline, level) of a table of several variants: the default row's
+    difference and p, and the variants under which the difference keeps its sign at p < ALPHA."""
+    out = []
+    for key in dict.fromkeys((r["policy"], r["baseline"], r["level"], r["unit"]) for r in rows):
+        mine = [r for r in rows if (r["policy"], r["baseline"], r["level"], r["unit"]) == key]
+        default = next((r for r in mine if r["variant"].startswith("default")), None)
+        others = [r for r in mine if r is not default]
+        if default is None or not others:
+            continue
+        sign = np.sign(default["difference_points"])
+        holds = [r["variant"] for r in others if r["p"] < ALPHA and np.sign(r["difference_points"]) == sign]
+        out.append(
+            {
+                "policy": key[0],
+                "baseline": key[1],
+                "level": key[2],
+                "unit": key[3],
+                "default_difference_points": default["difference_points"],
+                "default_p": default["p"],
+                "holds_under": holds,
+                "fails_under": [r["variant"] for r in others if r["variant"] not in holds],
+            }
+        )
     return out
 
 
@@ -104,20 +160,39 @@ def to_markdown(comparison: dict[str, list[dict]]) -> str:
         "",
     ]
     for name, rows in comparison.items():
+        varied = any(r.get("variant") for r in rows)
         lines += [
             f"## {name}",
             "",
-            "| policy | baseline | level | successes (of n) | difference (points) | 95 % interval | p |",
+            "| policy | baseline | "
+            + ("variant | " if varied else "")
+            + "level | successes (of n) | difference (points) | 95 % interval | p |",
         ]
-        lines.append("|---|---|---|---|---|---|---|")
+        lines.append("|---|---|---|---|---|---|---|" + ("---|" if varied else ""))
         for r in rows:
             p = f"{r['p']:.3g}" if r["p"] >= ALPHA else f"**{r['p']:.3g}**"
             lines.append(
-                f"| `{r['policy']}` | `{r['baseline']}` | {r['level']:g} {r['unit']} | {r['successes']} / "
+                f"| `{r['policy']}` | `{r['baseline']}` | "
+                + (f"{r.get('variant') or '-'} | " if varied else "")
+                + f"{r['level']:g} {r['unit']} | {r['successes']} / "
                 f"{r['baseline_successes']} (of {r['n']}) | {r['difference_points']:+.1f} | "
                 f"{r['ci95_points'][0]:+.1f} .. {r['ci95_points'][1]:+.1f} | {p} |"
             )
         lines.append("")
+        for s in survival(rows):
+            verdict = (
+                "holds under every variant"
+                if not s["fails_under"]
+                else "does not hold under " + ", ".join(s["fails_under"])
+            )
+            lines.append(
+                f"- `{s['policy']}` against `{s['baseline']}` at {s['level']:g} {s['unit']}: default "
+                f"{s['default_difference_points']:+.1f} points (p = {s['default_p']:.3g}); at p < {ALPHA} with "
+                f"that sign it {verdict} ({len(s['holds_under'])} of "
+                f"{len(s['holds_under']) + len(s['fails_under'])})"
+            )
+        if survival(rows):
+            lines.append("")
     return "\n".join(lines)
 
 

@@ -59,7 +59,7 @@ class StudyState:
         }
         return {
             "plan": plan.to_dict(),
-            "preset": dataclasses.asdict(self.preset(plan)),
+            "preset": self.preset(plan).to_dict(),
             "policies": policies,
             "eval_version": EVAL_VERSION,
             "code": code_settings(),

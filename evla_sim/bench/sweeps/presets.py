@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from evla_sim.envs.kwargs import sensor_config
 from evla_sim.events.spec import EventFrameSpec
 
 REFERENCE_LUX_S = 200.0 * 0.010
@@ -28,14 +29,31 @@ class Condition:
 @dataclass(frozen=True)
 class Variant:
     """One table row per policy recipe: ``event_frame`` holds the fields of the recipe's
-    :class:`~evla_sim.events.EventFrameSpec` that this row changes (validated when the preset is
-    defined). A policy that reads no event frame (the scripted expert) is unaffected."""
+    :class:`~evla_sim.events.EventFrameSpec` that this row changes, and ``sensor`` the camera
+    fields it changes, as the env's ``sensor_overrides`` (``{"aps": {...}, "dvs": {...}}`` of
+    :class:`~evla_sim.sensors.ApsConfig` / :class:`~evla_sim.sensors.DvsConfig` fields; merged
+    over the sweep's own, field by field). Both are validated when the preset is defined. A
+    policy that reads no event frame (the scripted expert) is unaffected by ``event_frame``; one
+    that reads no camera, by ``sensor``."""
 
     label: str = ""
     event_frame: dict = field(default_factory=dict)
+    sensor: dict = field(default_factory=dict)
 
     def __post_init__(self):
         EventFrameSpec().replace(**self.event_frame)  # raises ValueError naming a bad field or value
+        if self.sensor:
+            sensor_config(346, 260, 0.010, False, True, True, 0, self.sensor)  # the same: a bad field or value
+
+    def sensor_overrides(self, base: dict | None) -> dict | None:
+        """``base`` (the sweep's ``sensor_overrides``, or None) with this row's ``sensor``
+        fields over it; ``base`` itself when the row changes no camera field."""
+        if not self.sensor:
+            return base
+        merged = {part: dict(fields) for part, fields in (base or {}).items()}
+        for part, fields in self.sensor.items():
+            merged[part] = {**merged.get(part, {}), **fields}
+        return merged
 
 
 @dataclass(frozen=True)
@@ -45,6 +63,15 @@ class Preset:
     conditions: tuple[Condition, ...]
     variants: tuple[Variant, ...] = (Variant(),)
     tasks: tuple[str, ...] = ("EVLA/PickPlace-v0",)
+
+    def to_dict(self) -> dict:
+        """The preset as JSON values, a variant without camera fields without its empty
+        ``sensor`` (so a preset hashes as it did before variants had one)."""
+        out = dataclasses.asdict(self)
+        for variant in out["variants"]:
+            if not variant["sensor"]:
+                del variant["sensor"]
+        return out
 
     def with_lux(self, lux: list[float] | tuple[float, ...]) -> Preset:
         """This preset restricted to its conditions at the given illuminances (lux), in the

@@ -196,13 +196,18 @@ def saved_records(results: ResultsFile, jobs: list, repair: bool) -> dict[str, d
 
 
 def variant_notes(preset: Preset, recipes: dict) -> list[str]:
-    """A note per policy that reads no event frame in a preset whose variants change only the
-    event frame: its rows under every variant are the same input."""
+    """A note per policy whose rows under every variant of ``preset`` are the same input: one
+    that reads no event frame where the variants change only the event frame, and the scripted
+    expert (it reads no camera) where they change the sensor."""
+    if len(preset.variants) < 2:
+        return []
+    sensor = any(v.sensor for v in preset.variants)
+    what = "reads no camera" if sensor else "reads no event frame"
     return [
-        f"{name} reads no event frame: the {len(preset.variants)} variants of preset {preset.name!r} "
+        f"{name} {what}: the {len(preset.variants)} variants of preset {preset.name!r} "
         f"({', '.join(v.label for v in preset.variants)}) give it the same input"
         for name, r in recipes.items()
-        if r.event_frame is None and len(preset.variants) > 1
+        if (r.kind == "scripted" if sensor else r.event_frame is None)
     ]
 
 

@@ -47,10 +47,19 @@ class Job:
 
     @property
     def full_env_kwargs(self) -> dict:
-        return {**self.env_kwargs, "lux": self.condition.lux, "exposure_s": self.condition.exposure_s}
+        """The env's kwargs: the sweep's, the condition's light, and the variant's camera fields."""
+        kwargs = {**self.env_kwargs, "lux": self.condition.lux, "exposure_s": self.condition.exposure_s}
+        if self.variant.sensor:
+            kwargs["sensor_overrides"] = self.variant.sensor_overrides(self.env_kwargs.get("sensor_overrides"))
+        return kwargs
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The job as JSON values; a variant without camera fields without its empty ``sensor``
+        (the records of sweeps run before variants had one are the same)."""
+        out = dataclasses.asdict(self)
+        if not self.variant.sensor:
+            del out["variant"]["sensor"]
+        return out
 
 
 def plan_jobs(
