@@ -284,7 +284,12 @@ def main(argv: list[str] | None = None) -> int:
         if target.is_dir():
             print(f"evla-bench: error: --json {args.json!r} is a directory; give a file path", file=sys.stderr)
             return 2
-    return args.func(args)
+    try:
+        return args.func(args)
+    except BrokenPipeError:  # the reader went away (``evla-bench pipeline --status | head``)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # Python's own flush at exit would raise again
+        return 141  # 128 + SIGPIPE, as a shell reports a command a closed pipe stopped
 
 
 if __name__ == "__main__":

@@ -87,8 +87,8 @@ def _parser() -> argparse.ArgumentParser:
         "--expert",
         default="timed",
         choices=list(EXPERT_KINDS),
-        help="the scripted expert: 'timed' (minimum-jerk plan, the default) or 'markovian' (every action a "
-        "function of the state)",
+        help="the scripted expert: 'timed' (minimum-jerk plan, the default), 'markovian' (every action a "
+        "function of the state) or 'markovian_settled' (the same, closing and opening the jaw only with the arm at rest)",
     )
     p.add_argument(
         "--dagger-policy",

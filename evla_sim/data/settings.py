@@ -41,10 +41,10 @@ class RecordingSettings:
             afresh at every control step; > 0 makes it an Ornstein-Uhlenbeck process whose offset
             persists for about that long (:class:`evla_sim.data.dart.ActionNoise`).
         expert: the scripted expert that acts and labels (``evla_sim.experts.EXPERT_KINDS``):
-            ``"timed"`` (the default) or ``"markovian"``.
+            ``"timed"`` (the default), ``"markovian"`` or ``"markovian_settled"``.
         dagger_policy: DAgger (:mod:`evla_sim.data.dagger`): the recipe name (or file) of the
             learned policy that drives the arm, every visited state labelled by the expert,
-            which must then be ``"markovian"``; every episode is kept, succeeded or not.
+            which must then be a Markovian one; every episode is kept, succeeded or not.
             None (the default): the expert acts.
         dagger_beta: with ``dagger_policy``, the probability (0 to 1) that a step executes the
             expert's action instead of the learner's (DAgger's mixture); default 0.
@@ -108,10 +108,10 @@ class RecordingSettings:
         if self.dagger_policy is not None:
             if not isinstance(self.dagger_policy, str) or not self.dagger_policy:
                 raise ValueError(f"dagger_policy must be a policy recipe name or file; got {self.dagger_policy!r}")
-            if self.expert != "markovian":
+            if self.expert == "timed":
                 raise ValueError(
-                    f"dagger_policy={self.dagger_policy!r} needs expert='markovian' (the oracle that labels the "
-                    f"states the policy visits); got expert={self.expert!r}"
+                    f"dagger_policy={self.dagger_policy!r} needs a Markovian expert, expert='markovian' or "
+                    f"'markovian_settled' (the oracle that labels the states the policy visits); got expert={self.expert!r}"
                 )
         elif self.dagger_beta:
             raise ValueError(f"dagger_beta={self.dagger_beta!r} needs a dagger_policy (the learner it mixes with)")

@@ -2,10 +2,12 @@
 
 The jobs come from the spec's stages (:func:`~evla_sim.experts.jobs.jobs_from_spec`); the open
 finger keeps clear of every cup and every object of the spec; the table height (m) is the
-spec's. Two experts do the same jobs (``EXPERT_KINDS``): ``"timed"``, the minimum-jerk plan of
+spec's. The experts do the same jobs (``EXPERT_KINDS``): ``"timed"``, the minimum-jerk plan of
 :class:`~evla_sim.experts.expert.PickAndPlaceExpert` (the default, which every committed
-dataset was recorded with), and ``"markovian"``, :class:`~evla_sim.experts.markovian.MarkovianExpert`,
-whose action is a function of the state alone (an oracle for DAgger).
+dataset was recorded with); ``"markovian"``, :class:`~evla_sim.experts.markovian.MarkovianExpert`,
+whose action is a function of the state alone (an oracle for DAgger); and
+``"markovian_settled"``, the same expert closing and opening the jaw only once the arm is at
+rest (:data:`SETTLED`), as the timed expert's plan pauses there.
 """
 
 from __future__ import annotations
@@ -15,11 +17,14 @@ import mujoco
 from evla_sim.envs.task_spec import TaskSpec
 from evla_sim.experts.expert import PickAndPlaceExpert
 from evla_sim.experts.jobs import jobs_from_spec
-from evla_sim.experts.markovian import MarkovianExpert
+from evla_sim.experts.markovian import MarkovianExpert, TrackingParams
 from evla_sim.experts.params import ExpertParams
 
-EXPERT_KINDS = ("timed", "markovian")
+EXPERT_KINDS = ("timed", "markovian", "markovian_settled")
 """The scripted experts (module docstring)."""
+SETTLED = TrackingParams(settle_rad_s=0.02)
+"""``"markovian_settled"``: every arm joint slower than 0.02 rad/s (about 5 mm/s at the tcp,
+0.25 m from the shoulder) before the jaw closes or opens."""
 
 
 def check_expert_kind(kind) -> str:
@@ -43,7 +48,9 @@ def expert_from_spec(
         ValueError: naming the task when no stage yields a job, or naming a bad ``kind``.
         KeyError: when the scene lacks a body the spec names.
     """
-    expert = PickAndPlaceExpert if check_expert_kind(kind) == "timed" else MarkovianExpert
+    check_expert_kind(kind)
+    extra = {} if kind != "markovian_settled" else {"tracking": SETTLED}
+    expert = PickAndPlaceExpert if kind == "timed" else MarkovianExpert
     return expert(
         model,
         data,
@@ -52,6 +59,7 @@ def expert_from_spec(
         table_height_m=spec.table_height_m,
         cups=tuple(c.name for c in spec.cups),
         cubes=tuple(o.name for o in spec.objects),
+        **extra,
     )
 
 

@@ -83,10 +83,15 @@ class TrackingParams:
     travel_clearance_m: float = 0.02
     """Below the pre-grasp height by more than this, away from the cube, the tcp rises
     straight up before it travels (m)."""
+    settle_rad_s: float | None = None
+    """If set, the jaw closes at the grasp and opens at the release only once every arm joint
+    moves slower than this (rad/s): the arm comes to rest first, as a teleoperator pauses
+    there (``settle``). None: it closes and opens the moment the tcp is within tolerance."""
 
     def __post_init__(self):
         for f in fields(self):
-            finite_number(f.name, getattr(self, f.name), positive=True)
+            if f.name != "settle_rad_s" or self.settle_rad_s is not None:
+                finite_number(f.name, getattr(self, f.name), positive=True)
 
 
 class MarkovianExpert:
@@ -169,14 +174,16 @@ class MarkovianExpert:
         - the job's cube between both pads: while the jaw still closes, keep closing (``close``);
           below the carry height and not yet over the target, rise (``lift``); not over the
           target, carry at the carry height (``carry``); over it, lower to the release height
-          (``lower``) and there open (``release``);
+          (``lower``) and there, once the arm is at rest (``settle``, only with
+          ``TrackingParams.settle_rad_s``), open (``release``);
         - the cube released over its target but not yet placed (still moving, or touched), or
           the tcp low over a cup or the job's target: open the jaw and rise to the carry height,
           then wait there (``retreat``);
         - the jaw not open and no cube between the pads: at the grasp, keep closing until the jaw
           has closed; a jaw that closed and missed, one opening, or one closed away from the
           grasp, opens and rises (``retry``);
-        - at the grasp with the jaw open: close (``close``);
+        - at the grasp with the jaw open: close (``close``), once the arm is at rest (``settle``
+          before that, only with ``TrackingParams.settle_rad_s``);
         - exactly above the grasp with the wrist turned, or already below the pre-grasp height
           and near it: descend (``descend``);
         - near the pre-grasp pose: go to it and turn the wrist (``align``); well below it, rise
@@ -220,6 +227,8 @@ class MarkovianExpert:
             return "carry", self._cartesian(self._above_target(job, self._carry_z()), t.fast_lead_m, closed)
         if off_xy > t.at_goal_xy_m or abs(tcp[2] - release_z) > t.at_goal_z_m:
             return "lower", self._cartesian(above, t.slow_lead_m, closed)
+        if not self._settled():
+            return "settle", self._cartesian(above, t.slow_lead_m, closed)
         return "release", self._hold(p.gripper_open_rad)
 
     def _grasp_rules(self, job: PlaceJob, tcp: np.ndarray, closed: float) -> tuple[str, np.ndarray]:
@@ -245,6 +254,8 @@ class MarkovianExpert:
                 return "close", self._hold(closed)
             return "retry", self._cartesian(self._above(tcp, max(tcp[2], pre[2])), t.slow_lead_m, p.gripper_open_rad)
         if in_jaws:
+            if not self._settled():
+                return "settle", self._cartesian(pos, t.slow_lead_m, p.gripper_open_rad, rot)
             return "close", self._hold(closed)
         below_pre = tcp[2] < pre[2] - t.at_goal_z_m
         started = off_xy <= t.at_goal_xy_m or (below_pre and off_xy <= t.above_xy_m)
@@ -255,6 +266,11 @@ class MarkovianExpert:
         if tcp[2] < pre[2] - t.travel_clearance_m:
             return "rise", self._cartesian(self._above(tcp, pre[2]), t.slow_lead_m, p.gripper_open_rad)
         return "approach", self._approach(pre, yaw)
+
+    def _settled(self) -> bool:
+        """Whether the arm is at rest (``TrackingParams.settle_rad_s``; always, if None)."""
+        limit = self.tracking.settle_rad_s
+        return limit is None or float(np.max(np.abs(self.data.qvel[self._arm.dadr[:5]]))) <= limit
 
     def _over_a_cup(self, xy: np.ndarray) -> bool:
         """Whether ``xy`` (m) lies over any cup of the scene (within its outer radius)."""

@@ -419,8 +419,15 @@ def test_a_sensor_variant_reaches_the_env_over_the_sweeps_own_overrides_and_a_ba
     base = {"sensor_overrides": {"dvs": {"leak_rate_hz": 0.05, "threshold_on": 0.3}}}
     jobs = plan_jobs(SENSITIVITY, ["image_only"], configs=[0], env_kwargs=base)
     by_variant = {j.variant.label: j.full_env_kwargs["sensor_overrides"] for j in jobs}
-    assert by_variant["DVS threshold x0.8"]["dvs"] == {"leak_rate_hz": 0.05, "threshold_on": 0.16, "threshold_off": 0.16}
-    assert by_variant["APS black level +50 %"] == {"dvs": base["sensor_overrides"]["dvs"], "aps": {"black_level_dn": 60.0}}
+    assert by_variant["DVS threshold x0.8"]["dvs"] == {
+        "leak_rate_hz": 0.05,
+        "threshold_on": 0.16,
+        "threshold_off": 0.16,
+    }
+    assert by_variant["APS black level +50 %"] == {
+        "dvs": base["sensor_overrides"]["dvs"],
+        "aps": {"black_level_dn": 60.0},
+    }
     assert base["sensor_overrides"]["dvs"]["threshold_on"] == 0.3  # the sweep's own dict is not changed
     assert "sensor" not in plan_jobs(TINY, ["scripted_expert"], configs=[0])[0].to_dict()["variant"]
     with pytest.raises(ValueError, match="unknown DvsConfig field"):

@@ -117,7 +117,7 @@ def test_the_mixture_executes_the_oracle_with_probability_beta_deterministically
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"dagger_policy": "image_only"}, "dagger_policy='image_only' needs expert='markovian'"),
+        ({"dagger_policy": "image_only"}, "dagger_policy='image_only' needs a Markovian expert"),
         ({"dagger_beta": 0.5, "expert": "markovian"}, "dagger_beta=0.5 needs a dagger_policy"),
         ({"dagger_policy": "x", "expert": "markovian", "dagger_beta": 1.5}, "dagger_beta must be a probability"),
         ({"dagger_policy": "", "expert": "markovian"}, "dagger_policy must be a policy recipe name or file"),

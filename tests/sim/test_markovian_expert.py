@@ -14,7 +14,7 @@ from evla_sim import experts
 from evla_sim.data.dart import ActionNoise
 from evla_sim.experts import MarkovianExpert, TrackingParams
 from evla_sim.policies.recipes import load_recipe, make_policy
-from evla_sim.robot import CONTROL_DT_S
+from evla_sim.robot import ARM_JOINT_NAMES, CONTROL_DT_S
 
 SMALL = {"width": 86, "height": 64, "lux": 200}
 TRACKING = TrackingParams()
@@ -131,7 +131,9 @@ def test_the_markovian_recipe_builds_it_and_bad_kinds_are_named(envs, tmp_path):
     env = envs("EVLA/PickPlace-v0")
     env.reset(seed=0)
     assert isinstance(make_policy(load_recipe("markovian_expert"), env), MarkovianExpert)
-    with pytest.raises(ValueError, match=r"expert must be one of \['timed', 'markovian'\]; got 'oracle'"):
+    with pytest.raises(
+        ValueError, match=r"expert must be one of \['timed', 'markovian', 'markovian_settled'\]; got 'oracle'"
+    ):
         experts.for_env(env, kind="oracle")
     bad = tmp_path / "mine.json"
     bad.write_text('{"name": "mine", "kind": "scripted", "options": {"expert": "oracle"}}')
@@ -146,3 +148,28 @@ def test_the_markovian_recipe_builds_it_and_bad_kinds_are_named(envs, tmp_path):
 def test_tracking_params_refuse_non_positive_values_by_name(name):
     with pytest.raises(ValueError, match=f"{name} must be a finite number > 0; got -1"):
         TrackingParams(**{name: -1})
+
+
+def test_the_settled_expert_closes_and_opens_the_jaw_only_with_the_arm_at_rest(envs):
+    """``markovian_settled``: the first step of ``close`` and of ``release`` comes after a
+    ``settle`` phase, with every arm joint slower than ``settle_rad_s``; the task is still solved."""
+    env = envs("EVLA/PickPlace-v0")
+    obs, _ = env.reset(seed=2, options={"config": 2})
+    expert = experts.for_env(env, kind="markovian_settled")
+    limit = expert.tracking.settle_rad_s
+    base = env.unwrapped
+    dofs = [base.model.jnt_dofadr[base.model.joint(name).id] for name in ARM_JOINT_NAMES]
+    phases, speeds_at_start = [], {}
+    for _ in range(600):
+        action = expert(obs)
+        if not phases or phases[-1] != expert.phase:
+            phases.append(expert.phase)
+            speeds_at_start.setdefault(expert.phase, float(np.max(np.abs(base.data.qvel[dofs]))))
+        obs, _, terminated, _, _ = env.step(action)
+        if terminated:
+            break
+    assert terminated, phases
+    for phase in ("close", "release"):
+        assert phases[phases.index(phase) - 1] == "settle", phases
+        assert speeds_at_start[phase] <= limit, (phase, speeds_at_start[phase])
+    assert TrackingParams().settle_rad_s is None  # the plain Markovian expert does not wait
