@@ -243,3 +243,89 @@ def test_lerobot_train_trains_smolvla_with_the_event_adapter(dataset, tmp_path):
     done = subprocess.run(cmd, capture_output=True, text=True, env=_env(), check=False, timeout=600)
     assert done.returncode == 0, done.stderr[-4000:]
     assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
+
+
+DOCS = Path(__file__).resolve().parent.parent / "docs" / "smolvla_and_lerobot.md"
+SMALL_SIZES = {
+    "evla-record": {"--episodes-per-lux": "1", "--recovery": "0"},
+    "lerobot-train": {"--steps": "2", "--batch_size": "2", "--num_workers": "0", "--save_freq": "2"},
+    "evla-bench": {"--lux": "200", "--configs": "0", "--seeds": "0", "--max-episode-steps": "3", "--workers": "1"},
+    "lerobot-eval": {"--eval.n_episodes": "1", "--env.episode_length": "3"},
+}
+"""The documented round trip's sizes, cut for a test: the same commands on one episode, two
+training steps and three-step episodes."""
+
+
+def documented_commands(marker: str = "<!-- the round-trip commands: tested -->") -> list[list[str]]:
+    """The commands of the bash block after ``marker`` in the docs, one argv each."""
+    import shlex
+
+    text = DOCS.read_text().split(marker, 1)[1]
+    block = text.split("```bash\n", 1)[1].split("```", 1)[0]
+    return [shlex.split(line) for line in block.replace("\\\n", " ").splitlines() if line.strip()]
+
+
+def cut_to_size(argv: list[str]) -> list[str]:
+    """``argv`` with the flags of :data:`SMALL_SIZES` set to their small values (``--flag=v``
+    and ``--flag v v ...`` forms), and the size flags it lacks added."""
+    sizes = dict(SMALL_SIZES[argv[0]])
+    out, i = [argv[0]], 1
+    while i < len(argv):
+        flag, eq, _ = argv[i].partition("=")
+        if flag in sizes:
+            value = sizes.pop(flag)
+            out.append(f"{flag}={value}" if eq else flag)
+            if not eq:
+                out.append(value)
+                i += 1
+                while i < len(argv) and not argv[i].startswith("--"):
+                    i += 1  # the flag's documented values
+                continue
+        else:
+            out.append(argv[i])
+        i += 1
+    for flag, value in sizes.items():
+        out += [f"{flag}={value}"] if argv[0].startswith("lerobot") else [flag, value]
+    return out
+
+
+def test_cut_to_size_replaces_the_documented_sizes_only():
+    argv = ["evla-bench", "run", "--lux", "200", "20", "--policy", "a", "--configs", "all"]
+    assert cut_to_size(argv) == ["evla-bench", "run", "--lux", "200", "--policy", "a", "--configs", "0",
+                                 "--seeds", "0", "--max-episode-steps", "3", "--workers", "1"]  # fmt: skip
+    assert cut_to_size(["lerobot-eval", "--eval.n_episodes=10"]) == [
+        "lerobot-eval", "--eval.n_episodes=1", "--env.episode_length=3"
+    ]  # fmt: skip
+
+
+@needs_plugins
+@pytest.mark.slow
+def test_the_documented_act_and_diffusion_commands_run(tmp_path):
+    """docs/smolvla_and_lerobot.md's round trip as written, sizes cut: record -> lerobot-train ACT
+    and Diffusion Policy -> evla-bench run and lerobot-eval score the checkpoints."""
+    commands = documented_commands()
+    assert [c[0] for c in commands] == ["evla-record", "lerobot-train", "lerobot-train", "evla-bench", "lerobot-eval"]
+    for argv in commands:
+        argv = cut_to_size(argv)
+        done = subprocess.run(
+            [str(BIN / argv[0]), *argv[1:]],
+            check=False,
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            env=_env(),
+            timeout=900,
+        )
+        assert done.returncode == 0, (argv, done.stderr[-4000:])
+        assert "Traceback" not in done.stderr, (argv, done.stderr[-4000:])
+    results = json.loads((tmp_path / "evla-runs" / "stock_policies" / "results.json").read_text())
+    assert {r["status"] for r in results["records"]} == {"ok"} and len(results["records"]) == 2
+    for name in ("act", "diffusion"):
+        config = json.loads(
+            (tmp_path / "runs" / name / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text()
+        )
+        assert config["type"] == name
+        assert set(config["input_features"]) == {"observation.images.wrist", "observation.images.wrist_events",
+                                                 "observation.state"}  # fmt: skip
+    info = json.loads((tmp_path / "runs" / "act_eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1

@@ -47,10 +47,10 @@ LEARNED_FACTORIES = tuple(f.factory for f in FAMILIES.values())
 
 def register(policy_type: str) -> PolicyFamily | None:
     """Import the family of ``policy_type`` so that LeRobot knows its config and policy classes;
-    its :class:`PolicyFamily`, or None for a type evla-sim does not define (LeRobot's own)."""
+    its :class:`PolicyFamily`, or None for a type evla-sim does not define (LeRobot's own, whose
+    configs ``lerobot.policies`` registers on import: without it a fresh process knows none)."""
     family = FAMILIES.get(policy_type)
-    if family is not None:
-        importlib.import_module(family.package)
+    importlib.import_module(family.package if family is not None else "lerobot.policies")
     return family
 
 

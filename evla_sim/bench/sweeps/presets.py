@@ -1,8 +1,9 @@
 """Named sweeps: what a preset is, and the presets that are no paper table.
 
 A preset fixes the columns (conditions: lux and exposure) and the rows (policy variants: changes
-to the event frame the policy reads, such as the window or the representation, applied to every
-policy recipe given; see :class:`~evla_sim.events.EventFrameSpec`).
+to the event frame the policy reads, such as the window or the representation, see
+:class:`~evla_sim.events.EventFrameSpec`, or to the camera's constants, applied to every policy
+recipe given).
 """
 
 from __future__ import annotations
