@@ -121,7 +121,7 @@ def test_the_mixture_executes_the_oracle_with_probability_beta_deterministically
         ({"dagger_beta": 0.5, "expert": "markovian"}, "dagger_beta=0.5 needs a dagger_policy"),
         ({"dagger_policy": "x", "expert": "markovian", "dagger_beta": 1.5}, "dagger_beta must be a probability"),
         ({"dagger_policy": "", "expert": "markovian"}, "dagger_policy must be a policy recipe name or file"),
-        ({"expert": "oracle"}, r"expert must be one of \['timed', 'markovian'\]; got 'oracle'"),
+        ({"expert": "oracle"}, r"expert must be one of \['timed', 'markovian', 'markovian_settled'\]; got 'oracle'"),
     ],
 )
 def test_bad_dagger_settings_are_refused_by_name(kwargs, message):
