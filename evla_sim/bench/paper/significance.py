@@ -31,6 +31,9 @@ COMPARISONS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
     for plan in EVALUATIONS
     if plan.paper is not None and plan.paper.comparisons
 }
+"""Per evaluation: the (policy, baseline) pairs the paper's claims rest on (Tab. 1 and Tab. 3:
+the mix policies; Tab. 2: those trained at 200 lux only) and its table's unit, from its
+:class:`~evla_sim.bench.paper.evaluations.PaperTable`."""
 DEFAULT_ROWS: dict[str, tuple[str, tuple[float, ...]]] = {
     plan.name: (next(iter(plan.paper.rows_from.values())), plan.paper.levels)
     for plan in EVALUATIONS
@@ -38,9 +41,6 @@ DEFAULT_ROWS: dict[str, tuple[str, tuple[float, ...]]] = {
 }
 """Per evaluation of several variants: the evaluation whose episodes are its default row (the
 default sensor and event frame), and the levels it compares there."""
-"""Per evaluation: the (policy, baseline) pairs the paper's claims rest on (Tab. 1 and Tab. 3:
-the mix policies; Tab. 2: those trained at 200 lux only) and its table's unit, from its
-:class:`~evla_sim.bench.paper.evaluations.PaperTable`."""
 
 ALPHA = 0.05
 
