@@ -110,3 +110,20 @@ def test_a_stock_checkpoint_trained_on_a_format_2_dataset_is_scored_without_its_
         env.close()
     assert action.shape == (6,)
     assert "observation.events_index" in policy.notes[0] and "observation.events_index" in caplog.text
+
+
+def test_a_fresh_process_knows_lerobots_own_policy_types(tmp_path):
+    """``evla-bench`` checks a stock checkpoint's config before anything else imported LeRobot's
+    policies: in a fresh interpreter ``act`` must still be a known type (it once was not, and only
+    a test that built the checkpoint in its own process ran, which registered the type)."""
+    import subprocess
+    import sys
+
+    from tests.lerobot_helpers import tiny_act_checkpoint
+
+    tiny_act_checkpoint(tmp_path / "act")
+    code = "import sys; from evla_sim.policies.recipes import check_checkpoint_config as c; c(__import__('pathlib').Path(sys.argv[1]))"
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "act")], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
