@@ -57,6 +57,15 @@ def test_a_folder_that_is_no_checkpoint_is_named(tmp_path):
 
 
 @pytest.mark.usefixtures("one_torch_thread")
+def assert_one_short_episode_runs(folder: str, out) -> None:
+    """``folder``'s checkpoint scores one 3-step Pick-Place episode through the sweep, no failure."""
+    result = run_sweep(
+        ONE, [folder], out, tasks=["EVLA/PickPlace-v0"], configs=[0], env_kwargs=SMALL,
+        executor="inprocess", progress=False,
+    )  # fmt: skip
+    assert result["failed"] == 0 and result["records"][0]["steps"] == 3
+
+
 def test_a_stock_lerobot_checkpoint_is_scored_too(tmp_path):
     """ACT (no event input) through the generic adapter: APS frame, state and instruction."""
     from evla_sim.policies.checkpoint_policy import LeRobotRolloutPolicy
@@ -65,11 +74,7 @@ def test_a_stock_lerobot_checkpoint_is_scored_too(tmp_path):
     tiny_act_checkpoint(tmp_path / "act")
     folder = str(tmp_path / "act")
     assert load_recipe(folder).event_frame is None
-    result = run_sweep(
-        ONE, [folder], tmp_path / "run", tasks=["EVLA/PickPlace-v0"], configs=[0], env_kwargs=SMALL,
-        executor="inprocess", progress=False,
-    )  # fmt: skip
-    assert result["failed"] == 0 and result["records"][0]["steps"] == 3
+    assert_one_short_episode_runs(folder, tmp_path / "run")
     import gymnasium as gym
 
     from evla_sim.policies import make_policy
@@ -95,11 +100,7 @@ def test_a_stock_checkpoint_trained_on_a_format_2_dataset_is_scored_without_its_
 
     tiny_act_checkpoint(tmp_path / "act", legacy_events_index=True)
     folder = str(tmp_path / "act")
-    result = run_sweep(
-        ONE, [folder], tmp_path / "run", tasks=["EVLA/PickPlace-v0"], configs=[0], env_kwargs=SMALL,
-        executor="inprocess", progress=False,
-    )  # fmt: skip
-    assert result["failed"] == 0 and result["records"][0]["steps"] == 3
+    assert_one_short_episode_runs(folder, tmp_path / "run")
     env = gym.make("EVLA/PickPlace-v0", width=86, height=64)
     try:
         with caplog.at_level(logging.WARNING):

@@ -46,6 +46,14 @@ class Variant:
         if self.sensor:
             sensor_config(346, 260, 0.010, False, True, True, 0, self.sensor)  # the same: a bad field or value
 
+    def to_dict(self) -> dict:
+        """The row as JSON values, without ``sensor`` when it changes no camera field (so a
+        preset hashes, and a job records, as before variants had one)."""
+        out = dataclasses.asdict(self)
+        if not self.sensor:
+            del out["sensor"]
+        return out
+
     def sensor_overrides(self, base: dict | None) -> dict | None:
         """``base`` (the sweep's ``sensor_overrides``, or None) with this row's ``sensor``
         fields over it; ``base`` itself when the row changes no camera field."""
@@ -66,13 +74,8 @@ class Preset:
     tasks: tuple[str, ...] = ("EVLA/PickPlace-v0",)
 
     def to_dict(self) -> dict:
-        """The preset as JSON values, a variant without camera fields without its empty
-        ``sensor`` (so a preset hashes as it did before variants had one)."""
-        out = dataclasses.asdict(self)
-        for variant in out["variants"]:
-            if not variant["sensor"]:
-                del variant["sensor"]
-        return out
+        """The preset as JSON values, each variant as :meth:`Variant.to_dict` gives it."""
+        return {**dataclasses.asdict(self), "variants": [v.to_dict() for v in self.variants]}
 
     def with_lux(self, lux: list[float] | tuple[float, ...]) -> Preset:
         """This preset restricted to its conditions at the given illuminances (lux), in the

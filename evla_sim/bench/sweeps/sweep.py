@@ -54,12 +54,9 @@ class Job:
         return kwargs
 
     def to_dict(self) -> dict:
-        """The job as JSON values; a variant without camera fields without its empty ``sensor``
-        (the records of sweeps run before variants had one are the same)."""
-        out = dataclasses.asdict(self)
-        if not self.variant.sensor:
-            del out["variant"]["sensor"]
-        return out
+        """The job as JSON values, its variant as :meth:`~evla_sim.bench.sweeps.presets.Variant.to_dict`
+        gives it (the records of sweeps run before variants had a ``sensor`` are the same)."""
+        return {**dataclasses.asdict(self), "variant": self.variant.to_dict()}
 
 
 def plan_jobs(
