@@ -439,3 +439,70 @@ def test_a_dataset_of_an_older_format_is_stale_and_recorded_again(tmp_path):
     for version, status in ((FORMAT_VERSION, "done"), (FORMAT_VERSION - 1, "stale")):
         meta.write_text(json.dumps({"format_version": version}))
         assert pipeline.dataset_status(DATASET) == status, version
+
+
+def _dagger_study():
+    """The tiny study plus a DAgger dataset driven by its policy, and a policy trained on both."""
+    import dataclasses
+
+    from evla_sim.bench.paper import study
+    from tests.bench.pipeline_study import DATASET, POLICY
+
+    dagger = study.DatasetPlan(
+        "tiny_dagger", (200.0,), 1, seed=7, expert="markovian_settled", dagger_policy=POLICY.name, max_episode_steps=20
+    )
+    follower = dataclasses.replace(POLICY, name="tiny_follower", datasets=(DATASET.name, dagger.name))
+    return study.Study((DATASET, dagger), (POLICY, follower), ()), dagger, follower
+
+
+def test_a_dagger_dataset_records_after_its_policy_trains_and_again_when_that_policy_changes(tmp_path):
+    """The DAgger recording waits for the training of the policy that drives it, passes it to
+    evla-record, and hashes that policy's inputs; alone it is refused until that policy is
+    trained; a plan naming an unknown policy, a policy that trains on its own DAgger data or the
+    timed expert (no oracle) is refused by name."""
+    import dataclasses
+
+    from evla_sim.bench.paper import study
+    from evla_sim.data.cli import _parser
+    from tests.bench.pipeline_study import DATASET, POLICY
+
+    plan, dagger, follower = _dagger_study()
+    pipeline = Pipeline(tmp_path, plan, progress=False)
+    children = {c.name: c for c in pipeline._record_and_train_children(None, None, 1)}
+    assert set(children) == {"record tiny_demos", "record tiny_dagger", "train tiny_image", "train tiny_follower"}
+    assert children["record tiny_dagger"].after == ("train tiny_image",)
+    assert set(children["train tiny_follower"].after) == {"record tiny_demos", "record tiny_dagger"}
+    argv = children["record tiny_dagger"].argv
+    args = _parser().parse_args(argv[3:])
+    assert (args.dagger_policy, args.max_episode_steps, args.expert) == ("tiny_image", 20, "markovian_settled")
+    with pytest.raises(PipelineError, match="tiny_dagger is DAgger episodes driven by policy tiny_image, not trained"):
+        pipeline.record(["tiny_dagger"], jobs=1)
+
+    changed = dataclasses.replace(plan, policies=(dataclasses.replace(POLICY, steps=5), follower))
+    assert Pipeline(tmp_path, changed).dataset_inputs(dagger) != pipeline.dataset_inputs(dagger)
+    assert Pipeline(tmp_path, changed).policy_inputs(follower) != pipeline.policy_inputs(follower)
+    assert not {"dagger_policy", "max_episode_steps"} & set(DATASET.to_dict())  # old plans keep their hashes
+
+    with pytest.raises(ValueError, match="dagger_policy 'nobody' is no policy of the study"):
+        study.Study((DATASET, dataclasses.replace(dagger, dagger_policy="nobody")), (POLICY,), ())
+    own = dataclasses.replace(dagger, dagger_policy="tiny_follower")
+    with pytest.raises(ValueError, match="its dagger_policy 'tiny_follower' trains on it"):
+        study.Study((DATASET, own), (POLICY, follower), ())
+    with pytest.raises(ValueError, match="needs a Markovian expert.*got expert='timed'"):
+        dataclasses.replace(dagger, expert="timed")
+
+
+@pytest.mark.slow
+def test_the_pipeline_records_a_dagger_round_with_the_policy_it_just_trained(tmp_path):
+    """record and train in one run: demonstrations, the policy on them, its DAgger episodes
+    (evla-record finds its recipe in the checkout's policies/), the follower on both."""
+    plan = _dagger_study()[0]
+    pipeline = Pipeline(tmp_path, plan, progress=False)
+    pipeline.run(stages=("record", "train"), jobs=1)
+    assert [r["status"] for r in pipeline.status()] == ["done"] * 4
+    layout = Layout(tmp_path)
+    made = json.loads((layout.dataset("tiny_dagger") / "meta" / "evla_sim" / "episodes.jsonl").read_text())
+    assert made["status"] == "ok" and "DAgger" in made["made_by"]["executed"]
+    assert made["made_by"]["learner_recipe"]["name"] == "tiny_image"
+    training = json.loads((layout.checkpoint("tiny_follower") / "training.json").read_text())
+    assert [d["name"] for d in training["datasets"]] == ["tiny_demos", "tiny_dagger"]

@@ -47,7 +47,6 @@ from evla_sim.bench.paper.stamps import (
     CHECKPOINT_EVERY,
     STAGES,
     STAMP,
-    dataset_inputs,
     locked,
     move_stale,
     read_stamp,
@@ -85,8 +84,9 @@ class Pipeline(StudyState):
     def record(self, names: list[str] | None = None, jobs: int = 2, needed_only: bool = False) -> list[str]:
         """Record the datasets ``names`` (default: all; with ``needed_only``, only those that a
         policy not yet done trains on) that are not done, ``jobs`` at a time; returns the
-        children run."""
+        children run. A DAgger dataset's policy must be trained (else :meth:`record_and_train`)."""
         children = self._record_children(names, jobs, needed_only)
+        self._after_dagger_policies(children, training=set())
         run_children(children, jobs, self.progress, self._keep_fds)
         return [c.name for c in children]
 
@@ -100,11 +100,32 @@ class Pipeline(StudyState):
     def record_and_train(self, datasets: list[str] | None, policies: list[str] | None, jobs: int = 2) -> list[str]:
         """Both stages in one schedule: each training starts as soon as its datasets are
         recorded, beside the recordings still running."""
-        recordings = self._record_children(datasets, jobs, needed_only=datasets is None)
-        recording = {c.name.removeprefix("record "): c.name for c in recordings}
-        children = recordings + self._train_children(policies, jobs, recording)
+        children = self._record_and_train_children(datasets, policies, jobs)
         run_children(children, jobs, self.progress, self._keep_fds)
         return [c.name for c in children]
+
+    def _record_and_train_children(self, datasets: list[str] | None, policies: list[str] | None, jobs: int):
+        recordings = self._record_children(datasets, jobs, needed_only=datasets is None)
+        recording = {c.name.removeprefix("record "): c.name for c in recordings}
+        trainings = self._train_children(policies, jobs, recording)
+        self._after_dagger_policies(recordings, {c.name.removeprefix("train ") for c in trainings})
+        return recordings + trainings
+
+    def _after_dagger_policies(self, recordings: list[Child], training: set[str]) -> None:
+        """Make each DAgger recording wait for the training of the policy that drives it
+        (``training``: the policies trained in the same schedule); PipelineError when that
+        policy is neither trained nor in the schedule."""
+        for child in recordings:
+            driver = self.study.dataset(child.name.removeprefix("record ")).dagger_policy
+            if driver is None:
+                continue
+            if driver in training:
+                child.after += (f"train {driver}",)
+            elif self.policy_status(self.study.policy(driver)) != "done":
+                raise PipelineError(
+                    f"dataset {child.name.removeprefix('record ')} is DAgger episodes driven by policy {driver}, "
+                    "not trained yet: run the record and train stages together (or train it first)"
+                )
 
     def _record_children(self, names: list[str] | None, jobs: int, needed_only: bool) -> list[Child]:
         plans = [self.study.dataset(n) for n in names] if names else list(self.study.datasets)
@@ -282,7 +303,7 @@ class Pipeline(StudyState):
         os.environ[POLICY_PATH_ENV] = os.pathsep.join([here, *rest])
 
     def _record_child(self, plan: study.DatasetPlan, status: str, threads: int | None) -> Child:
-        L, inputs = self.layout, dataset_inputs(plan)
+        L, inputs = self.layout, self.dataset_inputs(plan)
         stamp_path = L.dataset_stamp(plan.name)
         previous = (read_stamp(stamp_path) or {}).get("seconds", 0.0) if status == "partial" else 0.0
         out = L.dataset(plan.name)
@@ -296,6 +317,10 @@ class Pipeline(StudyState):
             argv += ["--action-noise-correlation-s", f"{plan.action_noise_correlation_s:g}"]
         if plan.expert != "timed":
             argv += ["--expert", plan.expert]
+        if plan.dagger_policy is not None:  # its recipe is policies/<name>.json, first on EVLA_POLICY_PATH
+            argv += ["--dagger-policy", plan.dagger_policy]
+        if plan.max_episode_steps is not None:
+            argv += ["--max-episode-steps", str(plan.max_episode_steps)]
         if status == "partial" and (out / "meta").exists():
             argv.append("--resume")
         write_stamp(stamp_path, "record", plan.name, inputs, False, previous)

@@ -35,12 +35,21 @@ class StudyState:
         self.study = plan
         self._trained = {p.name for p in plan.policies}
 
+    def dataset_inputs(self, plan: study.DatasetPlan) -> dict:
+        """What a recording depends on: its plan and the code settings
+        (:func:`~evla_sim.bench.paper.stamps.dataset_inputs`), and for a DAgger dataset the
+        inputs of the policy that drives it (``dagger_policy``, recursively)."""
+        inputs = dataset_inputs(plan)
+        if plan.dagger_policy is not None:
+            inputs["dagger_policy"] = digest(self.policy_inputs(self.study.policy(plan.dagger_policy)))
+        return inputs
+
     def policy_inputs(self, plan: study.PolicyPlan) -> dict:
         """What a training depends on: its plan, its datasets' inputs, and the inputs of the
         policy it starts from (``init_from``, recursively)."""
         inputs = {
             "plan": plan.training_dict(),
-            "datasets": {d: digest(dataset_inputs(self.study.dataset(d))) for d in plan.datasets},
+            "datasets": {d: digest(self.dataset_inputs(self.study.dataset(d))) for d in plan.datasets},
             "train_version": TRAIN_VERSION,
             "checkpoint_every": CHECKPOINT_EVERY,
         }
@@ -94,7 +103,8 @@ class StudyState:
         """The stamp's status; ``stale`` also for a dataset of an older evla-sim format (it is
         recorded again, while the policies trained on its frames stay done)."""
         L = self.layout
-        status = status_of(read_stamp(L.dataset_stamp(plan.name)), dataset_inputs(plan), L.dataset(plan.name).exists())
+        stamp = read_stamp(L.dataset_stamp(plan.name))
+        status = status_of(stamp, self.dataset_inputs(plan), L.dataset(plan.name).exists())
         meta = metadata_path(L.dataset(plan.name))
         if status != "todo" and meta.is_file() and format_problem(L.dataset(plan.name), json.loads(meta.read_text())):
             return "stale"

@@ -25,7 +25,11 @@ class DatasetPlan:
     ``action_noise_deg`` > 0 records them with DART noise injection (``evla-record
     --action-noise-deg``: the executed arm targets noisy, the stored actions the expert's), with
     the correlation time ``action_noise_correlation_s`` (s; ``--action-noise-correlation-s``).
-    ``expert`` names the scripted expert (``evla-record --expert``: ``"timed"`` or ``"markovian"``).
+    ``expert`` names the scripted expert (``evla-record --expert``: ``"timed"``, ``"markovian"``
+    or ``"markovian_settled"``). ``dagger_policy`` names a study policy that drives the arm while
+    the expert (a Markovian one: an oracle) labels every visited state (DAgger, ``evla-record
+    --dagger-policy``); it trains first, and a change to it records this dataset again.
+    ``max_episode_steps`` cuts each episode (control steps at 30 Hz; None: the task's limit).
     """
 
     name: str
@@ -38,12 +42,21 @@ class DatasetPlan:
     action_noise_deg: float = 0.0
     action_noise_correlation_s: float = 0.0
     expert: str = "timed"
+    dagger_policy: str | None = None
+    max_episode_steps: int | None = None
+
+    def __post_init__(self):
+        if self.dagger_policy is not None and self.expert == "timed":
+            raise ValueError(
+                f"dataset {self.name}: dagger_policy={self.dagger_policy!r} needs a Markovian expert (an oracle "
+                "that labels any state), expert='markovian' or 'markovian_settled'; got expert='timed'"
+            )
 
     def to_dict(self) -> dict:
-        """The plan's fields (the noise's and the expert's only when set, so the plans without
-        them keep their hashes)."""
+        """The plan's fields (the noise's, the expert's, the DAgger policy's and the episode cut
+        only when set, so the plans without them keep their hashes)."""
         out = asdict(self)
-        for name in ("action_noise_deg", "action_noise_correlation_s"):
+        for name in ("action_noise_deg", "action_noise_correlation_s", "dagger_policy", "max_episode_steps"):
             if not out[name]:
                 del out[name]
         if out["expert"] == "timed":
@@ -90,6 +103,7 @@ class PolicyPlan:
 
 
 MIX, BRIGHT = "pickplace-100-40lux", "pickplace-200lux"
+BRIGHT_SETTLED, BRIGHT_DAGGER = "pickplace-200lux-settled", "pickplace-200lux-settled-dagger1"
 TASK_MIXES: dict[str, tuple[str, str, int]] = {
     SORTING: ("sorting", "Sorting", 56),
     STACKING: ("stacking", "Stacking", 37),
@@ -103,6 +117,19 @@ DATASETS: tuple[DatasetPlan, ...] = (
     # alone is the training set of the out-of-distribution models (Tab. 2).
     DatasetPlan(BRIGHT, (200.0,), 72, recovery=20),
     DatasetPlan(MIX, (100.0, 75.0, 40.0), 72),
+    # Tab. 2's models: the same 92 slots at 200 lux demonstrated by the settled Markovian expert,
+    # then one DAgger round (40 slots driven by the image-only policy trained on them, every
+    # visited state labelled by that expert).
+    DatasetPlan(BRIGHT_SETTLED, (200.0,), 72, recovery=20, expert="markovian_settled"),
+    DatasetPlan(
+        BRIGHT_DAGGER,
+        (200.0,),
+        40,
+        seed=101,
+        expert="markovian_settled",
+        dagger_policy="image_only_200lux_settled",
+        max_episode_steps=600,
+    ),
 ) + tuple(
     # Tab. S5 (and Tab. 3's Sorting columns): the same mix for Sorting and for Stacking.
     plan
@@ -131,7 +158,9 @@ trains only the event branch and the fusion (learning rate 5e-4 as the paper's);
 stage then fine-tunes everything (1e-4). 1500 steps each here (the paper: 10k each)."""
 STAGE_STEPS = 1500
 _MIX_TEXT = "308 scripted-expert Pick-Place demonstrations at 200, 100, 75 and 40 lux (the paper's mix)"
-_BRIGHT_TEXT = "92 scripted-expert Pick-Place demonstrations at 200 lux only (the paper's Tab. 2 models)"
+_BRIGHT = (BRIGHT_SETTLED, BRIGHT_DAGGER)
+_SETTLED_TEXT = "92 settled-Markovian-expert Pick-Place demonstrations at 200 lux"
+_BRIGHT_TEXT = f"{_SETTLED_TEXT} and 40 DAgger episodes at 200 lux (the paper's Tab. 2 models)"
 
 
 def _adapter_stages(name: str, datasets: tuple[str, ...], image_only: str, text: str) -> tuple[PolicyPlan, ...]:
@@ -180,15 +209,24 @@ POLICIES: tuple[PolicyPlan, ...] = (
     # at 75 lux against the ViT's 16 (p = 0.012, benchmarks/results/competence/mix_cnn).
     PolicyPlan("overlay", _MIXED, "overlay", f"E-VLA parameter-free event overlay, trained on {_MIX_TEXT}", REPLAN),
     *_adapter_stages("adapter", _MIXED, "image_only", _MIX_TEXT),
+    # The DAgger round's learner: on the settled expert's 92 demonstrations, 16 of 20 at 200 lux;
+    # on those and its 40 DAgger episodes, 20 of 20 (benchmarks/results/competence).
+    PolicyPlan(
+        "image_only_200lux_settled",
+        (BRIGHT_SETTLED,),
+        "image",
+        f"E-VLA image-only baseline, trained on {_SETTLED_TEXT} (the learner of the DAgger round of {BRIGHT_DAGGER})",
+        {**REPLAN, **CNN},
+    ),
     PolicyPlan(
         "image_only_200lux",
-        (BRIGHT,),
+        _BRIGHT,
         "image",
         f"E-VLA image-only baseline, trained on {_BRIGHT_TEXT}",
         {**REPLAN, **CNN},
     ),
-    PolicyPlan("overlay_200lux", (BRIGHT,), "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", REPLAN),
-    *_adapter_stages("adapter_200lux", (BRIGHT,), "image_only_200lux", _BRIGHT_TEXT),
+    PolicyPlan("overlay_200lux", _BRIGHT, "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", REPLAN),
+    *_adapter_stages("adapter_200lux", _BRIGHT, "image_only_200lux", _BRIGHT_TEXT),
 ) + tuple(
     # Tab. S4: one adapter per event representation (``adapter`` reads the paper's count frame),
     # each on the same data and schedule. The RGGB demosaic applies to the accumulation frames only.
@@ -252,13 +290,36 @@ class Study:
                 raise ValueError(
                     f"policy {plan.name}: init_from {plan.init_from!r} must name a policy listed before it"
                 )
+        for data in self.datasets:
+            if data.dagger_policy is None:
+                continue
+            if data.dagger_policy not in policies:
+                raise ValueError(
+                    f"dataset {data.name}: dagger_policy {data.dagger_policy!r} is no policy of the study; "
+                    f"its policies: {', '.join(policies)}"
+                )
+            if self._needs(data.dagger_policy, data.name):
+                raise ValueError(
+                    f"dataset {data.name}: its dagger_policy {data.dagger_policy!r} trains on it (directly or "
+                    "through the data or the warm start it trains on): a policy cannot drive its own data"
+                )
+
+    def _needs(self, policy: str, dataset: str, seen: frozenset = frozenset()) -> bool:
+        """Whether training ``policy`` needs ``dataset`` recorded: among its datasets, or needed
+        by the DAgger policy of one of them, or by the policy it starts from (``seen``: the
+        policies on the way here, so that a cycle elsewhere ends the search)."""
+        if policy in seen:
+            return False
+        plan, seen = self.policy(policy), seen | {policy}
+        for name in plan.datasets:
+            driver = self.dataset(name).dagger_policy
+            if name == dataset or (driver is not None and self._needs(driver, dataset, seen)):
+                return True
+        return plan.init_from is not None and self._needs(plan.init_from, dataset, seen)
 
     @property
     def names(self) -> set[str]:
         return {p.name for p in (*self.datasets, *self.policies, *self.evaluations)}
-
-
-PAPER_STUDY = Study(DATASETS, POLICIES, EVALUATIONS)
 
 
 def _by_name(items, name: str, what: str):
@@ -266,3 +327,6 @@ def _by_name(items, name: str, what: str):
         if item.name == name:
             return item
     raise ValueError(f"unknown {what} {name!r}; the study's: {', '.join(i.name for i in items)}")
+
+
+PAPER_STUDY = Study(DATASETS, POLICIES, EVALUATIONS)
