@@ -490,6 +490,8 @@ def test_a_dagger_dataset_records_after_its_policy_trains_and_again_when_that_po
         study.Study((DATASET, own), (POLICY, follower), ())
     with pytest.raises(ValueError, match="needs a Markovian expert.*got expert='timed'"):
         dataclasses.replace(dagger, expert="timed")
+    with pytest.raises(ValueError, match="max_episode_steps must be a whole number >= 1 or None; got 0"):
+        dataclasses.replace(dagger, max_episode_steps=0)
 
 
 @pytest.mark.slow

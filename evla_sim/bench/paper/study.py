@@ -46,6 +46,11 @@ class DatasetPlan:
     max_episode_steps: int | None = None
 
     def __post_init__(self):
+        steps = self.max_episode_steps
+        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+            raise ValueError(
+                f"dataset {self.name}: max_episode_steps must be a whole number >= 1 or None; got {steps!r}"
+            )
         if self.dagger_policy is not None and self.expert == "timed":
             raise ValueError(
                 f"dataset {self.name}: dagger_policy={self.dagger_policy!r} needs a Markovian expert (an oracle "
@@ -113,8 +118,7 @@ demonstrations per lux level (its supplementary's counts, as ``evla-record``'s d
 
 DATASETS: tuple[DatasetPlan, ...] = (
     # The paper's Pick-Place mix (72 demonstrations at each of 200, 100, 75 and 40 lux and 20
-    # recovery episodes) in two datasets that record side by side on two cores; the 200-lux one
-    # alone is the training set of the out-of-distribution models (Tab. 2).
+    # recovery episodes) in two datasets that record side by side on two cores.
     DatasetPlan(BRIGHT, (200.0,), 72, recovery=20),
     DatasetPlan(MIX, (100.0, 75.0, 40.0), 72),
     # Tab. 2's models: the same 92 slots at 200 lux demonstrated by the settled Markovian expert,
