@@ -55,8 +55,9 @@ def _per_call_ms(fn, args_list) -> float:
     return 1e3 * (time.perf_counter() - t0) / len(args_list)
 
 
-def measure_dataset(root: Path, items: int, chunks: tuple[int, ...], seed: int) -> dict:
-    """The per-item costs (ms) of ``root``'s LeRobot dataset, over ``items`` random frames."""
+def measure_dataset(root: Path, items: int, chunks: tuple[int, ...], seed: int) -> tuple[dict, list[np.ndarray]]:
+    """The per-item costs (ms) of ``root``'s LeRobot dataset, over ``items`` random frames, and
+    60 consecutive event frames (2 s of episode 0) for :func:`video_probe`."""
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from PIL import Image
@@ -84,11 +85,9 @@ def measure_dataset(root: Path, items: int, chunks: tuple[int, ...], seed: int) 
     raw = raw.cast_column(EVENT_FRAME_KEY, datasets.Image(decode=False))  # the stored PNG bytes
     pngs = [raw[i][EVENT_FRAME_KEY]["bytes"] for i in picks]
     out["png_decode"] = _per_call_ms(lambda b: np.asarray(Image.open(io.BytesIO(b))), pngs)
-    first = plain.meta.episodes[0]["dataset_from_index"]  # 60 consecutive frames (2 s) of episode 0
-    out["_frames_for_probe"] = [
-        np.asarray(Image.open(io.BytesIO(raw[i][EVENT_FRAME_KEY]["bytes"]))) for i in range(first, first + 60)
-    ]
-    return out
+    first = plain.meta.episodes[0]["dataset_from_index"]
+    frames = [np.asarray(Image.open(io.BytesIO(raw[i][EVENT_FRAME_KEY]["bytes"]))) for i in range(first, first + 60)]
+    return out, frames
 
 
 def video_probe(frames: list[np.ndarray]) -> dict:
@@ -143,8 +142,7 @@ def main() -> None:
     import lerobot
 
     load_before = os.getloadavg()
-    result = measure_dataset(args.dataset, args.items, tuple(args.chunks), args.seed)
-    frames = result.pop("_frames_for_probe")
+    result, frames = measure_dataset(args.dataset, args.items, tuple(args.chunks), args.seed)
     if args.video_probe:
         result["video_probe"] = video_probe(frames)
     result["machine"] = {

@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from evla_sim.bench.paper.evaluations import EVALUATIONS, PICK_PLACE, SORTING, STACKING, EvaluationPlan
+from evla_sim.values import is_integer
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,7 @@ class DatasetPlan:
 
     def __post_init__(self):
         steps = self.max_episode_steps
-        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+        if steps is not None and not (is_integer(steps) and steps >= 1):
             raise ValueError(
                 f"dataset {self.name}: max_episode_steps must be a whole number >= 1 or None; got {steps!r}"
             )
