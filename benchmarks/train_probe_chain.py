@@ -9,10 +9,16 @@ exists is skipped, so a killed chain resumes where it stopped.
     python benchmarks/train_probe_chain.py --suffix 200lux_dart --dataset data/pickplace-200lux-dart
     python benchmarks/train_probe_chain.py --suffix 200lux_dart --dataset data/... --only image
     python benchmarks/train_probe_chain.py --suffix 200lux --dataset data/... --only events
+    python benchmarks/train_probe_chain.py --suffix mix_dark_events --dataset data/pickplace-200lux \
+        data/pickplace-100-40lux --only adapter --image-init policies/checkpoints/image_only \
+        --adapter-config '{"dark_events": true}'
 
 Policies: ``image_only_<suffix>``, ``adapter_<suffix>_events``, ``adapter_<suffix>``; with
 ``--only events`` instead ``events_only_<suffix>`` (the event frame alone through the same CNN,
 4000 steps from random weights, as image only: what the events carry without the APS frame).
+``--image-init`` starts the Event stage from an exported image-only policy instead of the chain's
+own (e.g. the study's committed one), ``--adapter-config`` adds config fields to both adapter
+stages (the one change a probe tests).
 """
 
 from __future__ import annotations
@@ -31,23 +37,25 @@ RECIPES = EXP / "policies"
 ENTRY_POINT = "evla_sim.policies.evla.rollout_policy:make_evla_policy"
 
 
-def stages(suffix: str) -> list[dict]:
-    """The chain's stages: name, fusion, steps, config, the stage it starts from."""
+def stages(suffix: str, image_init: str | None = None, adapter_config: dict | None = None) -> list[dict]:
+    """The chain's stages: name, fusion, steps, config, the stage it starts from (a stage name,
+    or ``image_init``, an exported policy's folder, for the Event stage)."""
     image, events, joint = f"image_only_{suffix}", f"adapter_{suffix}_events", f"adapter_{suffix}"
+    extra = adapter_config or {}
     return [
         {"name": image, "fusion": "image", "steps": 4000, "config": {**REPLAN, **CNN}, "init": None},
         {
             "name": events,
             "fusion": "adapter",
             "steps": STAGE_STEPS,
-            "config": {**REPLAN, **CNN, **EVENT_STAGE},
-            "init": image,
+            "config": {**REPLAN, **CNN, **EVENT_STAGE, **extra},
+            "init": image_init or image,
         },
         {
             "name": joint,
             "fusion": "adapter",
             "steps": STAGE_STEPS,
-            "config": {**REPLAN, **CNN, **JOINT_STAGE},
+            "config": {**REPLAN, **CNN, **JOINT_STAGE, **extra},
             "init": events,
         },
     ]
@@ -84,7 +92,8 @@ def train(stage: dict, datasets: list[str], threads: int | None) -> None:
     else:
         argv += ["--fusion", stage["fusion"], "--seed", "0", "--config-json", str(config)]
         if stage["init"]:
-            argv += ["--init-from", str(RECIPES / "checkpoints" / stage["init"])]
+            named = RECIPES / "checkpoints" / stage["init"]
+            argv += ["--init-from", str(named if named.exists() else Path(stage["init"]).resolve())]
     print(" ".join(argv), flush=True)
     subprocess.run(argv, check=True)
     training = json.loads((export / "training.json").read_text())
@@ -112,8 +121,10 @@ def main() -> None:
         help="image only, the adapter stages, or the events-only diagnostic",
     )
     p.add_argument("--threads", type=int, default=None, help="torch threads per training")
+    p.add_argument("--image-init", default=None, help="an exported image-only policy the Event stage starts from")
+    p.add_argument("--adapter-config", type=json.loads, default=None, help="JSON config fields for the adapter stages")
     args = p.parse_args()
-    chain = stages(args.suffix)
+    chain = stages(args.suffix, args.image_init, args.adapter_config)
     chain = chain[:1] if args.only == "image" else chain[1:] if args.only == "adapter" else chain
     if args.only == "events":
         chain = [events_only(args.suffix)]

@@ -9,6 +9,8 @@ LeRobot checkpoint carry, shared by the data, policy and training layers (LeRobo
   input built from the raw events, never stored;
 * :data:`DARK_IMAGE_KEY`: training only: the APS frame re-simulated at low light, which the
   adapter's image dropout puts in place of the frame; never a model input of its own;
+* :data:`DARK_EVENTS_KEY`: training only: the event frame of the same scene at the dark frame's
+  low light, which the image dropout puts in place of the event frame (``dark_events``);
 * :data:`EVENTS_INDEX_KEY`: int64 ``[start, stop)`` into the episode's raw-event side file:
   bookkeeping, outside LeRobot's ``observation.*`` namespace, so that no LeRobot policy takes it
   as an input (LeRobot makes every ``observation.*`` feature that is no image a state input);
@@ -24,6 +26,7 @@ IMAGE_KEY = "observation.images.wrist"
 EVENT_FRAME_KEY = "observation.images.wrist_events"
 OVERLAY_KEY = "observation.images.wrist_overlay"
 DARK_IMAGE_KEY = "observation.images.wrist_dark"
+DARK_EVENTS_KEY = "observation.images.wrist_events_dark"
 EVENTS_INDEX_KEY = "events_index"
 LEGACY_EVENTS_INDEX_KEY = "observation.events_index"
 STATE_KEY = "observation.state"

@@ -180,9 +180,26 @@ class EventFrameBuilder:
         """The event frame at ``t_us``: (H, W, 3) uint8, the representation's [0, 1] image
         rounded to 8 bits. uint8 is the form datasets store (lossless PNG), so a policy sees the
         same values when it is trained and when it is scored."""
+        return self._render(self.window_events(t_us), t_us)
+
+    def frame_with(self, extra: np.ndarray, t_us: int) -> np.ndarray:
+        """The event frame at ``t_us`` had the stream also held the time-sorted events ``extra``
+        (e.g. the shot noise of a darker scene, :mod:`evla_sim.sensors.relight_events`): the
+        spec's window applied to the union, then :meth:`frame`'s representation. For a
+        ``"recent_count"`` window ``extra`` needs only its newest ``window_size`` events before
+        ``t_us``, for ``"fixed_duration"`` those of the window's span. ``"fixed_count"`` windows
+        (slices counted from the stream's first event, which extra events would renumber) raise
+        ValueError."""
+        if self.spec.window == "fixed_count":
+            raise ValueError("frame_with: a 'fixed_count' window cannot take extra events (its slices are numbered)")
+        merged = np.concatenate([self.window_events(t_us), np.asarray(extra).view(np.ndarray)])
+        merged = merged[np.argsort(merged["t"], kind="stable")]
+        return self._render(self.window.select(merged, int(t_us)), t_us)
+
+    def _render(self, events: np.ndarray, t_us: int) -> np.ndarray:
         s = self.spec
         frame = representation_frame(
-            s.representation, self.window_events(t_us), self.height, self.width, int(t_us), bayer=bool(s.demosaic)
+            s.representation, events, self.height, self.width, int(t_us), bayer=bool(s.demosaic)
         )
         return to_uint8(frame)
 

@@ -23,6 +23,8 @@ manifest hash):
 * ``observation.images.wrist_dark.npy`` (``DARK_IMAGE_KEY``), adapter fusion with
   ``image_dropout > 0`` only: (N, 3, H, W) uint8, each frame's dark twin for image dropout (see
   :mod:`evla_sim.train.dark_frames`); the manifest's ``dark_frames`` says how each dataset's were made;
+* ``observation.images.wrist_events_dark.npy`` (``DARK_EVENTS_KEY``), with ``dark_events`` too:
+  (N, 3, H, W) uint8, each event frame at its dark frame's lux (:mod:`evla_sim.train.dark_frames`);
 * ``state.npy`` (N, 6) float32, ``action.npy`` (N, chunk, 6) float32 (LeRobot SO100 units,
   not normalised), ``action_is_pad.npy`` (N, chunk) bool (True past the episode's end, where
   the chunk repeats the last action, as LeRobot pads), ``episode_index.npy`` (N,) int64: the
@@ -58,18 +60,18 @@ from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, IMAGE_KEY, STAT
 from evla_sim.data.integrity import DatasetError, dataset_problems
 from evla_sim.data.metadata import format_problem, metadata_path
 from evla_sim.data.writer import video_backend
-from evla_sim.events.spec import EventFrameBuilder, EventFrameSpec
-from evla_sim.policies.evla.configuration_evla import DARK_IMAGE_KEY, EVENT_FRAME_KEY, OVERLAY_KEY, EvlaConfig
-from evla_sim.policies.evla.processor_evla import observation_to_model_frames
-from evla_sim.robot import step_time_us
-from evla_sim.train.dark_frames import DarkFrames, channels_first, dark_frame_settings, dark_frame_source
+from evla_sim.events.spec import EventFrameSpec
+from evla_sim.policies.evla.configuration_evla import (
+    DARK_EVENTS_KEY,
+    DARK_IMAGE_KEY,
+    EvlaConfig,
+)
+from evla_sim.train.cache_rows import write_dataset_rows
+from evla_sim.train.dark_frames import DarkEvents, DarkFrames, dark_frame_settings, dark_frame_source
 
 CACHE_FORMAT = 3
 """Bumped when the cache layout or its contents change (old caches are then rebuilt).
 3: the adapter's dark frames (``DARK_IMAGE_KEY``)."""
-
-VIDEO_BLOCK = 64
-"""Frames decoded per ``decode_video_frames`` call (bounds memory on long episodes)."""
 
 
 def _file_identity(root: Path) -> list[list]:
@@ -136,7 +138,8 @@ def open_dataset(root: Path, recording: dict):
 @dataclass
 class TrainingCache:
     """An opened cache: memory-mapped arrays (read-only) and its manifest; ``dark``: the dark
-    frames (N, 3, H, W) uint8, or None where the config uses none."""
+    frames (N, 3, H, W) uint8, or None where the config uses none; ``dark_events``: the dark
+    event frames, the same, or None."""
 
     path: Path
     manifest: dict
@@ -146,6 +149,7 @@ class TrainingCache:
     action_is_pad: np.ndarray
     episode_index: np.ndarray
     dark: np.ndarray | None = None
+    dark_events: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
@@ -160,11 +164,14 @@ class TrainingCache:
 
     def batch(self, indices: np.ndarray) -> dict[str, torch.Tensor]:
         """The model batch (before normalisation) of the frames ``indices``: images (B, 3, H, W)
-        float32 in [0, 1] (the dark frames too, under ``DARK_IMAGE_KEY``, where the cache has
-        them), state (B, 6), action (B, chunk, 6), action_is_pad (B, chunk)."""
+        float32 in [0, 1] (the dark frames too, under ``DARK_IMAGE_KEY`` and ``DARK_EVENTS_KEY``,
+        where the cache has them), state (B, 6), action (B, chunk, 6), action_is_pad (B, chunk)."""
         idx = np.sort(np.asarray(indices))  # memory-map reads in order; the order is restored below
         order = np.argsort(np.argsort(np.asarray(indices), kind="stable"), kind="stable")
-        frames = dict(self.images) if self.dark is None else {**self.images, DARK_IMAGE_KEY: self.dark}
+        frames = dict(self.images)
+        for key, array in ((DARK_IMAGE_KEY, self.dark), (DARK_EVENTS_KEY, self.dark_events)):
+            if array is not None:
+                frames[key] = array
         out = {k: torch.from_numpy(np.ascontiguousarray(a[idx][order])).float().div_(255.0) for k, a in frames.items()}
         out[STATE_KEY] = torch.from_numpy(np.ascontiguousarray(self.state[idx][order]))
         out[ACTION_KEY] = torch.from_numpy(np.ascontiguousarray(self.action[idx][order]))
@@ -189,6 +196,7 @@ def open_cache(path: Path) -> TrainingCache:
         action_is_pad=load("action_is_pad"),
         episode_index=load("episode_index"),
         dark=load(DARK_IMAGE_KEY) if manifest.get("dark_frames") else None,
+        dark_events=load(DARK_EVENTS_KEY) if (manifest.get("dark_frames") or {}).get("events") else None,
     )
 
 
@@ -215,28 +223,6 @@ def cache_key(datasets: str | Path | list, config: EvlaConfig) -> tuple[str, dic
     }
     digest = hashlib.sha256(json.dumps(covered, sort_keys=True).encode()).hexdigest()
     return digest, covered
-
-
-def _episode_frames(ds, episode: int, n: int) -> np.ndarray:
-    """Episode ``episode``'s APS frames, (n, H, W, 3) uint8, decoded in time order."""
-    from lerobot.datasets.video_utils import decode_video_frames
-
-    ep = ds.meta.episodes[episode]
-    start = ep[f"videos/{IMAGE_KEY}/from_timestamp"]
-    path = ds.root / ds.meta.get_video_file_path(episode, IMAGE_KEY)
-    times = [start + i / ds.fps for i in range(n)]
-    blocks = [
-        decode_video_frames(path, times[a : a + VIDEO_BLOCK], ds.tolerance_s, ds._video_backend, return_uint8=True)
-        for a in range(0, n, VIDEO_BLOCK)
-    ]
-    return torch.cat(blocks).permute(0, 2, 3, 1).numpy()
-
-
-def _action_chunks(actions: np.ndarray, chunk: int) -> tuple[np.ndarray, np.ndarray]:
-    """(n, chunk, 6) chunks of one episode's (n, 6) actions and the (n, chunk) pad mask."""
-    n = len(actions)
-    idx = np.arange(n)[:, None] + np.arange(chunk)[None, :]
-    return actions[np.minimum(idx, n - 1)], idx >= n
 
 
 def pooled_stats(parts: list[tuple[int, dict[str, np.ndarray]]]) -> dict[str, list[float]]:
@@ -299,10 +285,14 @@ def build_cache(
             k: np.lib.format.open_memmap(tmp / f"{k}.npy", mode="w+", dtype=np.uint8, shape=(n_total, 3, h, w))
             for k in keys
         }
-        dark_all, dark_settings = None, dark_frame_settings(config)
+        dark_all, dark_events_all, dark_settings = None, None, dark_frame_settings(config)
         if dark_settings is not None:
             dark_all = np.lib.format.open_memmap(
                 tmp / f"{DARK_IMAGE_KEY}.npy", mode="w+", dtype=np.uint8, shape=(n_total, 3, h, w)
+            )
+        if dark_settings is not None and dark_settings.get("events"):
+            dark_events_all = np.lib.format.open_memmap(
+                tmp / f"{DARK_EVENTS_KEY}.npy", mode="w+", dtype=np.uint8, shape=(n_total, 3, h, w)
             )
         state_all = np.empty((n_total, 6), np.float32)
         action_all = np.empty((n_total, chunk, 6), np.float32)
@@ -311,12 +301,23 @@ def build_cache(
         bar = tqdm(total=n_total, desc="evla-train cache", unit="frame", disable=not progress, dynamic_ncols=True)
         row0, episode0, per_dataset = 0, 0, []
         for position, (root, (ds, recording), table) in enumerate(zip(roots, opened, tables)):
-            dark = (
-                None
-                if dark_all is None
-                else DarkFrames(dark_all, config, *dark_frame_source(root, recording), position)
+            source = None if dark_all is None else dark_frame_source(root, recording)
+            dark = None if source is None else DarkFrames(dark_all, config, *source, position)
+            dark_events = None if dark_events_all is None else DarkEvents(dark_events_all, config, source[0], position)
+            write_dataset_rows(
+                ds,
+                recording,
+                table,
+                EventStore(root),
+                config,
+                images,
+                action_all,
+                pad_all,
+                row0,
+                bar,
+                dark,
+                dark_events,
             )
-            _cache_dataset(ds, recording, table, EventStore(root), config, images, action_all, pad_all, row0, bar, dark)
             n = len(table["episode_index"])
             state_all[row0 : row0 + n] = np.asarray(table[STATE_KEY], np.float32)
             episode_all[row0 : row0 + n] = np.asarray(table["episode_index"], np.int64) + episode0
@@ -324,12 +325,14 @@ def build_cache(
             entry = {"dataset": str(root.resolve()), "frames": n, "episodes": episodes}
             if dark is not None:
                 entry["dark_frames"] = dark.describe()
+            if dark_events is not None:
+                entry["dark_events"] = dark_events.describe()
             per_dataset.append(entry)
             row0, episode0 = row0 + n, episode0 + int(np.max(table["episode_index"], initial=-1)) + 1
         bar.close()
-        for a in [*images.values(), *([] if dark_all is None else [dark_all])]:
+        for a in [*images.values(), *(d for d in (dark_all, dark_events_all) if d is not None)]:
             a.flush()
-        del images, dark_all
+        del images, dark_all, dark_events_all
         np.save(tmp / "state.npy", state_all)
         np.save(tmp / "action.npy", action_all)
         np.save(tmp / "action_is_pad.npy", pad_all)
@@ -359,41 +362,3 @@ def build_cache(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return open_cache(final)
-
-
-def _cache_dataset(ds, recording, table, store, config, images, action_all, pad_all, row0, bar, dark=None) -> None:
-    """Write one dataset's model inputs and action chunks into the cache arrays at rows
-    ``row0 + i`` (``i``: the row in the dataset's ``table``), rebuilding its event input from
-    its raw events (``store``) with its own colour filter; and, with ``dark``
-    (:class:`DarkFrames`), each frame's dark twin."""
-    bayer = bool(recording["settings"]["bayer"])
-    spec = config.event_frame_spec
-    keys = list(config.image_keys)
-    for episode in np.unique(table["episode_index"]):
-        rows = np.flatnonzero(table["episode_index"] == episode)
-        rows = rows[np.argsort(table["frame_index"][rows])]
-        aps = _episode_frames(ds, int(episode), len(rows))
-        events = store.episode(int(episode)) if spec is not None else None
-        builder = None
-        dark_rng = None if dark is None else dark.episode_rng(int(episode))
-        if spec is not None:
-            builder = EventFrameBuilder(spec, aps.shape[1], aps.shape[2], bayer)
-            builder.reset()
-        for j, row in enumerate(rows):
-            obs = {"image": aps[j], "state": table[STATE_KEY][row]}
-            if builder is not None:
-                a, b = (int(v) for v in table[EVENTS_INDEX_KEY][row])
-                builder.append(np.asarray(events[a:b]))
-                t_us = step_time_us(int(table["frame_index"][row]))
-                if OVERLAY_KEY in keys:
-                    obs["overlay"] = builder.overlay(aps[j], t_us)
-                if EVENT_FRAME_KEY in keys:
-                    obs["event_frame"] = builder.frame(t_us)
-            frames = observation_to_model_frames(obs, config)
-            for k in keys:
-                images[k][row0 + row] = channels_first(frames[k])
-            if dark is not None:
-                dark.write(row0 + row, obs, int(episode), dark_rng)
-            bar.update(1)
-        chunks, pads = _action_chunks(np.asarray(table[ACTION_KEY][rows], np.float32), config.chunk_size)
-        action_all[row0 + rows], pad_all[row0 + rows] = chunks, pads

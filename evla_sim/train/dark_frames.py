@@ -22,11 +22,13 @@ import numpy as np
 
 from evla_sim.data.commit import STATE_DIR
 from evla_sim.data.integrity import DatasetError
-from evla_sim.policies.evla.configuration_evla import IMAGE_KEY, EvlaConfig
+from evla_sim.events.spec import EventFrameBuilder
+from evla_sim.policies.evla.configuration_evla import EVENT_FRAME_KEY, IMAGE_KEY, EvlaConfig
 from evla_sim.policies.evla.processor_evla import observation_to_model_frames
 from evla_sim.records import ResultsFile
 from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
 from evla_sim.sensors.relight import relight_aps_frame
+from evla_sim.sensors.relight_events import extra_noise_rate_hz, noise_events
 
 DARK_FRAME_SEED = 346
 """Seeds the dark frames' lux draws and sensor noise (module docstring), with each dataset's
@@ -38,7 +40,10 @@ def dark_frame_settings(config: EvlaConfig) -> dict | None:
     than ``adapter``, or ``image_dropout=0``)."""
     if config.fusion != "adapter" or config.image_dropout <= 0:
         return None
-    return {"lux": list(config.dark_dropout_lux), "seed": DARK_FRAME_SEED}
+    settings = {"lux": list(config.dark_dropout_lux), "seed": DARK_FRAME_SEED}
+    if config.dark_events:  # only when set, so that the caches without dark events keep their keys
+        settings["events"] = True
+    return settings
 
 
 def channels_first(frame: np.ndarray) -> np.ndarray:
@@ -87,7 +92,7 @@ class DarkFrames:
         self.out, self.config, self.camera = out, config, camera
         self.lux_by_episode, self.reason, self.position = lux_by_episode, reason, position
         self.low_lux, self.high_lux = config.dark_dropout_lux
-        self.drawn_lux: list[float] = []
+        self.drawn_lux: list[float] = []  # the lux of each written frame (never above its episode's)
 
     def episode_rng(self, episode: int) -> np.random.Generator:
         """The episode's generator (lux draws, then sensor noise, frame by frame)."""
@@ -115,6 +120,11 @@ class DarkFrames:
         self.drawn_lux.append(min(lux, source))
         self.out[row] = channels_first(observation_to_model_frames({**obs, "image": image}, self.config)[IMAGE_KEY])
 
+    @property
+    def last_lux(self) -> float | None:
+        """The lux of the frame written last (None: no frame yet, or black frames)."""
+        return self.drawn_lux[-1] if self.drawn_lux else None
+
     def describe(self) -> dict:
         """The manifest entry: how this dataset's dark frames were made."""
         if self.camera is None:
@@ -125,4 +135,58 @@ class DarkFrames:
             "bayer": self.camera.bayer,
             "episode_lux": sorted(set(self.lux_by_episode.values())),
             "mean_lux": round(float(drawn.mean()), 3) if drawn.size else None,
+        }
+
+
+class DarkEvents:
+    """Writes the dark event frames of one dataset into the cache's ``out`` array (module
+    docstring, "Dark events"), each at the lux of the same row's dark frame
+    (:attr:`DarkFrames.last_lux`), for the event window of ``builder``."""
+
+    def __init__(self, out: np.ndarray, config: EvlaConfig, camera: Davis346Config | None, position: int):
+        self.out, self.config, self.camera, self.position = out, config, camera, position
+        self.added: list[int] = []
+
+    def episode_rng(self, episode: int) -> np.random.Generator:
+        """The episode's generator of noise events (a stream apart from the dark frames')."""
+        return np.random.default_rng([DARK_FRAME_SEED, self.position, episode, 1])
+
+    def write(
+        self,
+        row: int,
+        obs: dict,
+        builder: EventFrameBuilder,
+        t_us: int,
+        episode_start_us: int,
+        source_lux: float,
+        lux: float | None,
+        rng: np.random.Generator,
+    ) -> None:
+        """The dark twin of ``obs``'s event frame (``obs["event_frame"]``, built by ``builder``
+        at ``t_us``; ``obs["image"]``: the lit full-resolution APS frame) at cache row ``row``:
+        with the extra shot noise of ``lux`` over ``source_lux`` (the episode's) since
+        ``episode_start_us`` (the sensor's first frame), the recorded frame itself where ``lux``
+        is None (no simulated camera) or not below ``source_lux``."""
+        frame = obs["event_frame"]
+        if self.camera is not None and lux is not None and lux < source_lux:
+            rate = extra_noise_rate_hz(np.ascontiguousarray(obs["image"]), source_lux, lux, self.camera)
+            window = builder.spec
+            if window.window == "recent_count":
+                extra = noise_events(rate, episode_start_us, t_us, rng, max_events=window.window_size)
+            else:
+                start = max(episode_start_us, t_us - window.window_size)
+                extra = noise_events(rate, start, t_us, rng)
+            frame = builder.frame_with(extra, t_us)
+            self.added.append(int(extra.size))
+        model = observation_to_model_frames({**obs, "event_frame": frame}, self.config)
+        self.out[row] = channels_first(model[EVENT_FRAME_KEY])
+
+    def describe(self) -> dict:
+        """The manifest entry: how this dataset's dark event frames were made."""
+        if self.camera is None:
+            return {"source": "recorded", "reason": "no simulated sensor: the recorded event frames"}
+        added = np.asarray(self.added, np.float64)
+        return {
+            "source": "relit shot noise",
+            "mean_noise_events_drawn": round(float(added.mean()), 1) if added.size else 0.0,
         }

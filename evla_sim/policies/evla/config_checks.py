@@ -163,6 +163,18 @@ def check_fusion(config) -> None:
     ):
         raise ValueError(f"EvlaConfig.dark_dropout_lux must be [low, high] lux with 0 < low <= high; got {lux!r}")
     config.dark_dropout_lux = [float(v) for v in lux]
+    if not isinstance(config.dark_events, bool):
+        raise ValueError(f"EvlaConfig.dark_events must be True or False; got {config.dark_events!r}")
+    if config.dark_events and (config.fusion != "adapter" or config.image_dropout <= 0):
+        raise ValueError(
+            "EvlaConfig.dark_events=True needs fusion='adapter' with image_dropout > 0 (the dark "
+            f"events go with the dropped APS frames); got fusion={config.fusion!r}, image_dropout={config.image_dropout!r}"
+        )
+    if config.dark_events and config.event_frame["window"] == "fixed_count":
+        raise ValueError(
+            "EvlaConfig.dark_events=True needs a 'recent_count' or 'fixed_duration' event window "
+            f"(a 'fixed_count' slice cannot take extra events); got event_frame {config.event_frame!r}"
+        )
     if config.train_stage not in TRAIN_STAGES:
         raise ValueError(f"EvlaConfig.train_stage must be one of {TRAIN_STAGES}; got {config.train_stage!r}")
     if config.train_stage != "joint" and config.fusion != "adapter":

@@ -31,6 +31,7 @@ from evla_sim.events.spec import EventFrameSpec
 # dataset's raw-event side files.
 from evla_sim.features import (  # noqa: F401  (re-exported for the family's modules)
     ACTION_KEY,
+    DARK_EVENTS_KEY,
     DARK_IMAGE_KEY,
     EVENT_FRAME_KEY,
     IMAGE_KEY,
@@ -125,6 +126,10 @@ class EvlaConfig(PreTrainedConfig):
             frame at a lux drawn uniformly from this range
             (:func:`evla_sim.sensors.relight.relight_aps_frame`); the default 2-25 lux is the
             paper's dark range, where the APS frame is mostly black-clipped.
+        dark_events: adapter with ``image_dropout > 0`` only: a dropped sample's event frame is
+            also the one of the dark frame's lux (the training cache adds the shot noise the
+            DVS would give there, :mod:`evla_sim.sensors.relight_events`; :data:`DARK_EVENTS_KEY`),
+            so that it looks like the dark in both inputs; False: the recorded event frame.
         train_stage: adapter only: ``"joint"`` (everything trains), ``"events"`` (the paper's
             Event stage: only the adapter's own modules train, the event branch and the fusion;
             the image encoder, its readout and the action head stay as they are, which is
@@ -190,6 +195,7 @@ class EvlaConfig(PreTrainedConfig):
     fusion_hidden_dim: int | None = None
     image_dropout: float = 0.5
     dark_dropout_lux: list[float] = field(default_factory=lambda: [2.0, 25.0])
+    dark_events: bool = False
     train_stage: str = "joint"
 
     random_shift_px: int = 0

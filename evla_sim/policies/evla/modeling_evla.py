@@ -26,7 +26,9 @@ Fusion modes (``config.fusion``; paper Sec. 3.4):
   (:data:`~.configuration_evla.DARK_IMAGE_KEY`) where it carries one, the training cache's
   re-simulation of the same frame at 2-25 lux (``dark_dropout_lux``;
   :func:`evla_sim.sensors.relight.relight_aps_frame`), else an all-zero (black) frame (an old
-  cache, LeRobot's own trainer). Whole-sample, and the *frame* rather than its tokens: the
+  cache, LeRobot's own trainer); with ``dark_events``, the sample's event frame too, by the
+  cache's event frame at that lux (``observation.images.wrist_events_dark``: the recorded events
+  plus the DVS's extra shot noise there, :mod:`evla_sim.sensors.relight_events`). Whole-sample, and the *frame* rather than its tokens: the
   relit frame is what the sensor's APS frame at very low light looks like at test time (dark,
   noisy, mostly black-clipped, not exactly zero), so the encoder learns to lean on the events in
   the very input state it will meet; zeroing the tokens after the patch embedding would create a
@@ -49,6 +51,7 @@ from evla_sim.policies.evla.cnn_encoder import CnnEncoder
 from evla_sim.policies.evla.configuration_evla import (
     ACTION_DIM,
     ACTION_KEY,
+    DARK_EVENTS_KEY,
     DARK_IMAGE_KEY,
     EVENT_FRAME_KEY,
     IMAGE_KEY,
@@ -108,7 +111,9 @@ class EvlaModel(nn.Module):
     def features(self, batch: dict[str, Tensor], drop_image: Tensor | None = None) -> Tensor:
         """The visual feature (B, encoder.feature_dim). ``drop_image``: (B,) bool, adapter only:
         samples whose APS frame is replaced by their dark frame (``batch[DARK_IMAGE_KEY]``, the
-        shape of the APS input) or, where the batch has none, by a black (all-zero) frame."""
+        shape of the APS input) or, where the batch has none, by a black (all-zero) frame; their
+        event frame then by their dark event frame where the batch has one
+        (``batch[DARK_EVENTS_KEY]``, ``dark_events``), else it stays."""
         keys = self.config.image_keys
         first = batch[keys[0]]
         if drop_image is not None and bool(drop_image.any()):
@@ -123,6 +128,15 @@ class EvlaModel(nn.Module):
             mask = drop_image.to(first.device)[:, None, None, None]
             first = torch.where(mask, dark.to(device=first.device, dtype=first.dtype), first)
         events = batch[EVENT_FRAME_KEY] if self.config.fusion == "adapter" else None
+        dark_events = batch.get(DARK_EVENTS_KEY)
+        if events is not None and dark_events is not None and drop_image is not None and bool(drop_image.any()):
+            if not isinstance(dark_events, Tensor) or dark_events.shape != events.shape:
+                got = tuple(dark_events.shape) if isinstance(dark_events, Tensor) else type(dark_events).__name__
+                raise ValueError(
+                    f"batch {DARK_EVENTS_KEY!r} must have the shape of {EVENT_FRAME_KEY!r}, {tuple(events.shape)}; got {got}"
+                )
+            mask = drop_image.to(events.device)[:, None, None, None]
+            events = torch.where(mask, dark_events.to(device=events.device, dtype=events.dtype), events)
         return self.encoder(first, events)
 
     def forward(self, batch: dict[str, Tensor], drop_image: Tensor | None = None) -> Tensor:
@@ -222,13 +236,14 @@ class EvlaPolicy(PreTrainedPolicy):
             info["augmented"] = float(augmented.float().mean())
         if self.training and self.config.random_shift_px > 0:
             batch = dict(batch)
-            keys = [k for k in (*self.config.image_keys, DARK_IMAGE_KEY) if k in batch]
+            keys = [k for k in (*self.config.image_keys, DARK_IMAGE_KEY, DARK_EVENTS_KEY) if k in batch]
             shifted = random_shift([batch[k] for k in keys], self.config.random_shift_px, self._generator)
             batch.update(zip(keys, shifted, strict=True))
         drop = self.sample_image_dropout(size)
         if drop is not None:
             info["image_dropped"] = float(drop.float().mean())
             info["dark_frames"] = float(DARK_IMAGE_KEY in batch)  # 1: relit frames, 0: black ones
+            info["dark_events"] = float(DARK_EVENTS_KEY in batch)  # 1: the dark frames' event frames
         pred = self.model(batch, drop)
         target = batch[ACTION_KEY]
         err = F.l1_loss(pred, target, reduction="none")
