@@ -94,7 +94,8 @@ def extra_noise_rate_hz(image: np.ndarray, source_lux: float, target_lux: float,
     source = pixel_illuminance_lux(image, source_lux, config, source_lux)
     if target_lux >= source_lux:
         return np.zeros_like(source)
-    target = pixel_illuminance_lux(image, target_lux, config, source_lux)
+    dark = config.dvs.dark_lux
+    target = (source - dark) * (float(target_lux) / float(source_lux)) + dark
     return np.maximum(shot_noise_rate_hz(target, config.dvs) - shot_noise_rate_hz(source, config.dvs), 0.0)
 
 
