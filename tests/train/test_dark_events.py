@@ -153,3 +153,36 @@ def test_a_dropped_sample_feeds_the_dark_events_to_the_encoder(dataset, tmp_path
 def test_bad_dark_events_settings_are_named(changes, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         EvlaConfig(**TINY, **changes)
+
+
+def test_event_dropout_blanks_the_event_frame_of_lit_samples_only(dataset, tmp_path):
+    """``event_dropout=1`` with ``image_dropout=0.5``: every sample whose APS frame is kept gets
+    an all-zero event frame, every dropped one keeps its (dark) events; 0 draws nothing."""
+    config = adapter(dataset, dark_events=True, event_dropout=1.0)
+    cache = build_cache(dataset, config, tmp_path / "cache", progress=False)
+    pre, _ = make_evla_pre_post_processors(config, cache.stats)
+    batch = pre(cache.batch(np.arange(8, 40)))
+    policy = EvlaPolicy(config)
+    seen: list[tuple] = []
+    policy.model.encoder.register_forward_pre_hook(
+        lambda _m, args: seen.append(tuple(a.detach().clone() for a in args))
+    )
+    policy.train()
+    _, info = policy.forward(batch)
+    image, events = seen[-1]
+    kept = torch.tensor([torch.equal(image[i], batch[IMAGE_KEY][i]) for i in range(len(image))])
+    assert 0 < int(kept.sum()) < len(kept) and info["events_dropped"] == pytest.approx(float(kept.float().mean()))
+    assert not events[kept].any()
+    assert torch.equal(events[~kept], batch[DARK_EVENTS_KEY][~kept])
+    plain = EvlaPolicy(adapter(dataset, dark_events=True))
+    plain.train()
+    assert "events_dropped" not in plain.forward(batch)[1]
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan"), "0.2", True])
+def test_a_bad_event_dropout_is_named(bad):
+    with pytest.raises(ValueError, match=re.escape(f"EvlaConfig.event_dropout must be in [0, 1]; got {bad!r}")):
+        EvlaConfig(**TINY, fusion="adapter", event_dropout=bad)
+    if bad == -0.1:
+        with pytest.raises(ValueError, match="event_dropout=0.5 applies to fusion='adapter' only"):
+            EvlaConfig(**TINY, fusion="image", event_dropout=0.5)

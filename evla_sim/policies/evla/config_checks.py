@@ -163,6 +163,12 @@ def check_fusion(config) -> None:
     ):
         raise ValueError(f"EvlaConfig.dark_dropout_lux must be [low, high] lux with 0 < low <= high; got {lux!r}")
     config.dark_dropout_lux = [float(v) for v in lux]
+    if not is_finite_real(config.event_dropout) or not 0.0 <= config.event_dropout <= 1.0:
+        raise ValueError(f"EvlaConfig.event_dropout must be in [0, 1]; got {config.event_dropout!r}")
+    if config.event_dropout > 0 and config.fusion != "adapter":
+        raise ValueError(
+            f"EvlaConfig.event_dropout={config.event_dropout!r} applies to fusion='adapter' only; fusion is {config.fusion!r}"
+        )
     if not isinstance(config.dark_events, bool):
         raise ValueError(f"EvlaConfig.dark_events must be True or False; got {config.dark_events!r}")
     if config.dark_events and (config.fusion != "adapter" or config.image_dropout <= 0):

@@ -130,6 +130,10 @@ class EvlaConfig(PreTrainedConfig):
             also the one of the dark frame's lux (the training cache adds the shot noise the
             DVS would give there, :mod:`evla_sim.sensors.relight_events`; :data:`DARK_EVENTS_KEY`),
             so that it looks like the dark in both inputs; False: the recorded event frame.
+        event_dropout: adapter only: the probability, per sample and training step, that the event
+            frame of a sample whose APS frame is kept is replaced by an all-zero frame (no events:
+            a still scene's frame), so that the fused policy also learns to act from the lit
+            frame alone (modality dropout, the image dropout's converse); 0: off.
         train_stage: adapter only: ``"joint"`` (everything trains), ``"events"`` (the paper's
             Event stage: only the adapter's own modules train, the event branch and the fusion;
             the image encoder, its readout and the action head stay as they are, which is
@@ -196,6 +200,7 @@ class EvlaConfig(PreTrainedConfig):
     image_dropout: float = 0.5
     dark_dropout_lux: list[float] = field(default_factory=lambda: [2.0, 25.0])
     dark_events: bool = False
+    event_dropout: float = 0.0
     train_stage: str = "joint"
 
     random_shift_px: int = 0

@@ -108,12 +108,15 @@ class EvlaModel(nn.Module):
             nn.Linear(h, config.chunk_size * ACTION_DIM),
         )
 
-    def features(self, batch: dict[str, Tensor], drop_image: Tensor | None = None) -> Tensor:
+    def features(
+        self, batch: dict[str, Tensor], drop_image: Tensor | None = None, drop_events: Tensor | None = None
+    ) -> Tensor:
         """The visual feature (B, encoder.feature_dim). ``drop_image``: (B,) bool, adapter only:
         samples whose APS frame is replaced by their dark frame (``batch[DARK_IMAGE_KEY]``, the
         shape of the APS input) or, where the batch has none, by a black (all-zero) frame; their
         event frame then by their dark event frame where the batch has one
-        (``batch[DARK_EVENTS_KEY]``, ``dark_events``), else it stays."""
+        (``batch[DARK_EVENTS_KEY]``, ``dark_events``), else it stays. ``drop_events``: (B,) bool,
+        adapter only: samples whose event frame is replaced by an all-zero one (no events)."""
         keys = self.config.image_keys
         first = batch[keys[0]]
         if drop_image is not None and bool(drop_image.any()):
@@ -137,10 +140,14 @@ class EvlaModel(nn.Module):
                 )
             mask = drop_image.to(events.device)[:, None, None, None]
             events = torch.where(mask, dark_events.to(device=events.device, dtype=events.dtype), events)
+        if events is not None and drop_events is not None and bool(drop_events.any()):
+            events = torch.where(drop_events.to(events.device)[:, None, None, None], torch.zeros_like(events), events)
         return self.encoder(first, events)
 
-    def forward(self, batch: dict[str, Tensor], drop_image: Tensor | None = None) -> Tensor:
-        feat = self.features(batch, drop_image)
+    def forward(
+        self, batch: dict[str, Tensor], drop_image: Tensor | None = None, drop_events: Tensor | None = None
+    ) -> Tensor:
+        feat = self.features(batch, drop_image, drop_events)
         out = self.head(torch.cat([feat, batch[STATE_KEY].to(feat.dtype)], dim=-1))
         return out.view(-1, self.config.chunk_size, ACTION_DIM)
 
@@ -223,6 +230,16 @@ class EvlaPolicy(PreTrainedPolicy):
             return None
         return torch.rand(batch_size, generator=self._generator) < self.config.image_dropout
 
+    def sample_event_dropout(self, batch_size: int, drop_image: Tensor | None) -> Tensor | None:
+        """(B,) bool: samples whose event frame is dropped this step (an all-zero frame), drawn
+        with probability ``event_dropout`` among the samples whose APS frame is kept (never
+        both); None outside training, for fusions other than ``adapter``, or with
+        ``event_dropout=0`` (then nothing is drawn, so the other draws stay as they were)."""
+        if not self.training or self.config.fusion != "adapter" or self.config.event_dropout <= 0:
+            return None
+        drop = torch.rand(batch_size, generator=self._generator) < self.config.event_dropout
+        return drop if drop_image is None else drop & ~drop_image
+
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         """L1 loss of the predicted chunk against ``batch["action"]`` (normalised units)."""
         size = check_batch(batch, self.config, with_action=True)
@@ -240,11 +257,14 @@ class EvlaPolicy(PreTrainedPolicy):
             shifted = random_shift([batch[k] for k in keys], self.config.random_shift_px, self._generator)
             batch.update(zip(keys, shifted, strict=True))
         drop = self.sample_image_dropout(size)
+        drop_events = self.sample_event_dropout(size, drop)
+        if drop_events is not None:
+            info["events_dropped"] = float(drop_events.float().mean())
         if drop is not None:
             info["image_dropped"] = float(drop.float().mean())
             info["dark_frames"] = float(DARK_IMAGE_KEY in batch)  # 1: relit frames, 0: black ones
             info["dark_events"] = float(DARK_EVENTS_KEY in batch)  # 1: the dark frames' event frames
-        pred = self.model(batch, drop)
+        pred = self.model(batch, drop, drop_events)
         target = batch[ACTION_KEY]
         err = F.l1_loss(pred, target, reduction="none")
         if "action_is_pad" in batch:
