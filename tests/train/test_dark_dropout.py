@@ -4,30 +4,24 @@ episode's recorded lux through the dataset's camera; they are darker than the li
 all zero at 20 lux; a training step with ``image_dropout=1.0`` feeds them to the encoder, and a
 batch without them still gets black frames (an old cache, LeRobot's own trainer)."""
 
-import json
 import re
 
 import numpy as np
 import pytest
 import torch
 
-from evla_sim.data import IMAGE_KEY, STATE_KEY, Recorder, RecordingSettings, paper_mix
+from evla_sim.data import IMAGE_KEY, STATE_KEY
 from evla_sim.policies.evla.configuration_evla import DARK_IMAGE_KEY, EvlaConfig
 from evla_sim.policies.evla.modeling_evla import EvlaModel, EvlaPolicy
 from evla_sim.policies.evla.processor_evla import make_evla_pre_post_processors, observation_to_model_input
-from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
 from evla_sim.sensors.relight import relight_aps_frame
 from evla_sim.train.cache import CACHE_FORMAT, DatasetError, build_cache
 from evla_sim.train.dark_frames import DARK_FRAME_SEED, dark_frame_source
 from evla_sim.train.loop import train
 
-TASK = "EVLA/PickPlace-v0"
+from .dark_dataset import LUX, TINY, adapter, camera_of, record_demo
+
 REPO = "evla-sim/dark-dropout-test"
-LUX = 200.0
-TINY = {
-    "image_height": 24, "image_width": 32, "vit_dim": 32, "vit_depth": 2, "vit_heads": 2, "patch_size": 8,
-    "chunk_size": 8, "n_action_steps": 8, "head_hidden_dim": 32, "device": "cpu",
-}  # fmt: skip
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -36,21 +30,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 def dataset(tmp_path_factory):
     """One Pick-Place demonstration at 200 lux, 86x64 Bayer frames (~220 frames)."""
     torch.set_num_threads(1)
-    root = tmp_path_factory.mktemp("dark") / "demos"
-    slots = paper_mix([TASK], lux=(LUX,), episodes_per_lux=1, recovery_episodes=0)
-    Recorder(root, RecordingSettings(width=86, height=64), repo_id=REPO).record(slots, progress=False)
-    return root
-
-
-def adapter(dataset_root, **changes) -> EvlaConfig:
-    stored = json.loads((dataset_root / "meta/evla_sim/recording.json").read_text())["event_frame"]
-    return EvlaConfig(**{**TINY, "fusion": "adapter", "event_frame": stored, **changes})
-
-
-def camera_of(dataset_root) -> Davis346Config:
-    sensor = json.loads((dataset_root / "meta/evla_sim/recording.json").read_text())["sensor"]
-    rest = {k: v for k, v in sensor.items() if k not in ("aps", "dvs")}
-    return Davis346Config(**rest, aps=ApsConfig(**sensor["aps"]), dvs=DvsConfig(**sensor["dvs"]))
+    return record_demo(tmp_path_factory.mktemp("dark") / "demos", REPO)
 
 
 def test_the_cache_holds_dark_frames_for_the_adapter(dataset, tmp_path):

@@ -4,14 +4,13 @@ there, :mod:`evla_sim.sensors.relight_events`), exactly as rebuilt by hand from 
 raw events; the dark frames themselves stay those of a cache without dark events; a dropped
 sample feeds both to the encoder; and the config refuses what cannot take dark events."""
 
-import json
 import re
 
 import numpy as np
 import pytest
 import torch
 
-from evla_sim.data import IMAGE_KEY, STATE_KEY, Recorder, RecordingSettings, paper_mix
+from evla_sim.data import IMAGE_KEY, STATE_KEY
 from evla_sim.data.event_files import EventStore
 from evla_sim.data.features import EVENTS_INDEX_KEY
 from evla_sim.events.spec import EventFrameBuilder, EventFrameSpec
@@ -19,19 +18,14 @@ from evla_sim.policies.evla.configuration_evla import DARK_EVENTS_KEY, DARK_IMAG
 from evla_sim.policies.evla.modeling_evla import EvlaPolicy
 from evla_sim.policies.evla.processor_evla import make_evla_pre_post_processors, observation_to_model_frames
 from evla_sim.robot import step_time_us
-from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
 from evla_sim.sensors.relight import relight_aps_frame
 from evla_sim.sensors.relight_events import extra_noise_rate_hz, noise_events
 from evla_sim.train.cache import build_cache
 from evla_sim.train.dark_frames import DARK_FRAME_SEED
 
-TASK = "EVLA/PickPlace-v0"
+from .dark_dataset import LUX, TINY, adapter, camera_of, record_demo, recording
+
 REPO = "evla-sim/dark-events-test"
-LUX = 200.0
-TINY = {
-    "image_height": 24, "image_width": 32, "vit_dim": 32, "vit_depth": 2, "vit_heads": 2, "patch_size": 8,
-    "chunk_size": 8, "n_action_steps": 8, "head_hidden_dim": 32, "device": "cpu",
-}  # fmt: skip
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -40,24 +34,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 def dataset(tmp_path_factory):
     """One Pick-Place demonstration at 200 lux, 86x64 Bayer frames (~220 frames)."""
     torch.set_num_threads(1)
-    root = tmp_path_factory.mktemp("dark_events") / "demos"
-    slots = paper_mix([TASK], lux=(LUX,), episodes_per_lux=1, recovery_episodes=0)
-    Recorder(root, RecordingSettings(width=86, height=64), repo_id=REPO).record(slots, progress=False)
-    return root
-
-
-def recording(root) -> dict:
-    return json.loads((root / "meta/evla_sim/recording.json").read_text())
-
-
-def adapter(root, **changes) -> EvlaConfig:
-    return EvlaConfig(**{**TINY, "fusion": "adapter", "event_frame": recording(root)["event_frame"], **changes})
-
-
-def camera_of(root) -> Davis346Config:
-    sensor = recording(root)["sensor"]
-    rest = {k: v for k, v in sensor.items() if k not in ("aps", "dvs")}
-    return Davis346Config(**rest, aps=ApsConfig(**sensor["aps"]), dvs=DvsConfig(**sensor["dvs"]))
+    return record_demo(tmp_path_factory.mktemp("dark_events") / "demos", REPO)
 
 
 def nonzero_fraction(frames: np.ndarray) -> float:

@@ -92,6 +92,16 @@ def check_batch(batch: dict, config: EvlaConfig, with_action: bool) -> int:
     return int(size)
 
 
+def _replace_samples(inputs: Tensor, replacement, mask: Tensor, key: str, replacement_key: str) -> Tensor:
+    """``inputs`` (B, C, H, W) with the samples of the (B,) bool ``mask`` taken from
+    ``replacement``, which must have ``inputs``' shape (ValueError naming both keys)."""
+    if not isinstance(replacement, Tensor) or replacement.shape != inputs.shape:
+        got = tuple(replacement.shape) if isinstance(replacement, Tensor) else type(replacement).__name__
+        raise ValueError(f"batch {replacement_key!r} must have the shape of {key!r}, {tuple(inputs.shape)}; got {got}")
+    where = mask.to(inputs.device)[:, None, None, None]
+    return torch.where(where, replacement.to(device=inputs.device, dtype=inputs.dtype), inputs)
+
+
 class EvlaModel(nn.Module):
     """Encoder + action head (module docstring); ``forward`` returns (B, chunk_size, 6)."""
 
@@ -119,29 +129,16 @@ class EvlaModel(nn.Module):
         adapter only: samples whose event frame is replaced by an all-zero one (no events)."""
         keys = self.config.image_keys
         first = batch[keys[0]]
+        events = batch[EVENT_FRAME_KEY] if self.config.fusion == "adapter" else None
         if drop_image is not None and bool(drop_image.any()):
             dark = batch.get(DARK_IMAGE_KEY)
-            if dark is None:
-                dark = torch.zeros_like(first)
-            elif not isinstance(dark, Tensor) or dark.shape != first.shape:
-                got = tuple(dark.shape) if isinstance(dark, Tensor) else type(dark).__name__
-                raise ValueError(
-                    f"batch {DARK_IMAGE_KEY!r} must have the shape of {keys[0]!r}, {tuple(first.shape)}; got {got}"
-                )
-            mask = drop_image.to(first.device)[:, None, None, None]
-            first = torch.where(mask, dark.to(device=first.device, dtype=first.dtype), first)
-        events = batch[EVENT_FRAME_KEY] if self.config.fusion == "adapter" else None
-        dark_events = batch.get(DARK_EVENTS_KEY)
-        if events is not None and dark_events is not None and drop_image is not None and bool(drop_image.any()):
-            if not isinstance(dark_events, Tensor) or dark_events.shape != events.shape:
-                got = tuple(dark_events.shape) if isinstance(dark_events, Tensor) else type(dark_events).__name__
-                raise ValueError(
-                    f"batch {DARK_EVENTS_KEY!r} must have the shape of {EVENT_FRAME_KEY!r}, {tuple(events.shape)}; got {got}"
-                )
-            mask = drop_image.to(events.device)[:, None, None, None]
-            events = torch.where(mask, dark_events.to(device=events.device, dtype=events.dtype), events)
+            first = _replace_samples(
+                first, torch.zeros_like(first) if dark is None else dark, drop_image, keys[0], DARK_IMAGE_KEY
+            )
+            if events is not None and batch.get(DARK_EVENTS_KEY) is not None:
+                events = _replace_samples(events, batch[DARK_EVENTS_KEY], drop_image, EVENT_FRAME_KEY, DARK_EVENTS_KEY)
         if events is not None and drop_events is not None and bool(drop_events.any()):
-            events = torch.where(drop_events.to(events.device)[:, None, None, None], torch.zeros_like(events), events)
+            events = _replace_samples(events, torch.zeros_like(events), drop_events, EVENT_FRAME_KEY, "no events")
         return self.encoder(first, events)
 
     def forward(
