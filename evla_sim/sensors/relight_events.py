@@ -24,13 +24,13 @@ prior), since 0 would give it the dark floor's noise at both lux and so no extra
 What this leaves out, each a bound:
 
 * the signal: kept as recorded. At lower light the photoreceptor cutoff falls with I (at
-  20 lux ~180 Hz for mid-grey, ~30 Hz at 2 lux) and dark pixels near the ``dark_lux`` floor
+  20 lux ~300 Hz for mid-grey, ~30 Hz at 2 lux) and dark pixels near the ``dark_lux`` floor
   respond less, so the relit stream has slightly more signal events than the camera would give
   at ``target_lux``, most so below ~5 lux;
 * the pixel's state: a noise event resets the pixel's reference and starts its refractory
   period (200 us), so the camera's later signal events of that pixel shift; here the signal
   events stay where they were (at the rates here, ~0.2-2 Hz per pixel, a pixel is refractory
-  a fraction 1e-4 of the time);
+  a fraction 4e-5 to 4e-4 of the time);
 * polarity: a noise event is ON with probability (d + theta_off) / (theta_on + theta_off), d the
   pixel's contrast; d is not stored, so it is taken uniform between the thresholds (as after a
   reset): ON with probability 1/2.
