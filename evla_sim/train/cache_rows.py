@@ -77,10 +77,9 @@ def write_dataset_rows(
                 images[k][row0 + row] = channels_first(frames[k])
             if dark is not None:
                 dark.write(row0 + row, obs, int(episode), dark_rng)
-            if dark_events is not None:
-                lux = None if dark.camera is None else dark.last_lux
+            if dark_events is not None:  # the lux of the dark frame just written (None: no camera)
                 source = None if dark.camera is None else dark.source_lux(int(episode))
-                dark_events.write(row0 + row, obs, builder, t_us, start_us, source, lux, events_rng)
+                dark_events.write(row0 + row, obs, builder, t_us, start_us, source, dark.last_lux, events_rng)
             bar.update(1)
         chunks, pads = action_chunks(np.asarray(table[ACTION_KEY][rows], np.float32), config.chunk_size)
         action_all[row0 + rows], pad_all[row0 + rows] = chunks, pads

@@ -1,6 +1,6 @@
 """The small dataset and configs of the dark-frame and dark-event tests: one Pick-Place
 demonstration at 200 lux on an 86x64 Bayer camera (~220 frames), a tiny adapter config that reads
-its stored event frame, and the camera it was recorded with."""
+its stored event frame, the camera it was recorded with, and a recorder of the encoder's inputs."""
 
 import json
 from pathlib import Path
@@ -38,3 +38,12 @@ def camera_of(root: Path) -> Davis346Config:
     sensor = recording(root)["sensor"]
     rest = {k: v for k, v in sensor.items() if k not in ("aps", "dvs")}
     return Davis346Config(**rest, aps=ApsConfig(**sensor["aps"]), dvs=DvsConfig(**sensor["dvs"]))
+
+
+def encoder_inputs(policy) -> list[tuple]:
+    """Every later encoder call's positional inputs (APS frame, event frame), detached copies."""
+    seen: list[tuple] = []
+    policy.model.encoder.register_forward_pre_hook(
+        lambda _m, args: seen.append(tuple(a.detach().clone() for a in args))
+    )
+    return seen

@@ -23,7 +23,7 @@ from evla_sim.sensors.relight_events import extra_noise_rate_hz, noise_events
 from evla_sim.train.cache import build_cache
 from evla_sim.train.dark_frames import DARK_FRAME_SEED
 
-from .dark_dataset import LUX, TINY, adapter, camera_of, record_demo, recording
+from .dark_dataset import LUX, TINY, adapter, camera_of, encoder_inputs, record_demo, recording
 
 REPO = "evla-sim/dark-events-test"
 
@@ -99,10 +99,7 @@ def test_a_dropped_sample_feeds_the_dark_events_to_the_encoder(dataset, tmp_path
     batch = pre(cache.batch(np.arange(8, 16)))
     assert DARK_EVENTS_KEY in batch and not torch.equal(batch[DARK_EVENTS_KEY], batch[EVENT_FRAME_KEY])
     policy = EvlaPolicy(config)
-    seen: list[tuple] = []
-    policy.model.encoder.register_forward_pre_hook(
-        lambda _m, args: seen.append(tuple(a.detach().clone() for a in args))
-    )
+    seen = encoder_inputs(policy)
     policy.train()
     loss, info = policy.forward(batch)
     assert torch.isfinite(loss) and info["image_dropped"] == 1.0 and info["dark_events"] == 1.0
@@ -140,10 +137,7 @@ def test_event_dropout_blanks_the_event_frame_of_lit_samples_only(dataset, tmp_p
     pre, _ = make_evla_pre_post_processors(config, cache.stats)
     batch = pre(cache.batch(np.arange(8, 40)))
     policy = EvlaPolicy(config)
-    seen: list[tuple] = []
-    policy.model.encoder.register_forward_pre_hook(
-        lambda _m, args: seen.append(tuple(a.detach().clone() for a in args))
-    )
+    seen = encoder_inputs(policy)
     policy.train()
     _, info = policy.forward(batch)
     image, events = seen[-1]
