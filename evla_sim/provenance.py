@@ -109,6 +109,15 @@ def cpu_vector_extensions() -> list[str]:
     return []
 
 
+def numba_cpu_target() -> str:
+    """The CPU numba compiles the sensor kernels for: ``NUMBA_CPU_NAME`` when set (e.g.
+    "haswell": AVX2 code on any machine), else the host's, as LLVM names it (e.g. "znver3")."""
+    import numba
+    from llvmlite import binding
+
+    return numba.config.CPU_NAME or binding.get_host_cpu_name()
+
+
 def torch_cpu_capability() -> str | None:
     """torch's CPU kernel level (``torch.backends.cpu.get_cpu_capability()``: "AVX2", "AVX512",
     "DEFAULT", ...; ``ATEN_CPU_CAPABILITY`` lowers it), which decides how its CPU kernels round;
@@ -123,8 +132,8 @@ def torch_cpu_capability() -> str | None:
 
 
 def run_context() -> dict:
-    """Commit, package versions, Python, CPU (its vector extensions and torch's kernel level),
-    core count, GPU and the MuJoCo GL backend."""
+    """Commit, package versions, Python, CPU (its vector extensions, numba's target and torch's
+    kernel level), core count, GPU and the MuJoCo GL backend."""
     return {
         "time_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "git_commit": git_commit(),
@@ -133,6 +142,7 @@ def run_context() -> dict:
         "platform": platform.platform(),
         "cpu": cpu_name(),
         "cpu_vector_extensions": cpu_vector_extensions(),
+        "numba_cpu_target": numba_cpu_target(),
         "torch_cpu_capability": torch_cpu_capability(),
         "cpu_count": os.cpu_count(),
         "gpu": gpu_name(),

@@ -16,7 +16,8 @@ step's time, (H, W, 3) uint8, and ``event_window``: the :class:`EventWindowView`
 (the window's raw events, and the overlay of Eqs. 4-5 on demand). Both come from the episode's
 one :class:`~evla_sim.events.EventFrameBuilder`, which this loop owns: no policy or observer
 keeps a window of its own. Observers receive the same frame and view, so a dataset stores, and
-a Rerun recording shows, exactly what the policy saw.
+a Rerun recording shows, exactly what the policy saw. Without observers the frame is built only
+at the steps where the policy reads its observation (:attr:`Policy.reads_observation`).
 
 The env must be an EVLA/* env (or wrap one): ``env.unwrapped`` exposes ``sensor_config``
 (``width``, ``height``, ``bayer``) and ``task`` (the instruction), and ``info`` carries
@@ -50,6 +51,10 @@ class Policy(Protocol):
             are never done.
         queued_actions: actions already planned and not yet returned (a chunked policy's action
             queue; 0 means the next call computes a new chunk). Observers can log re-planning.
+        reads_observation: optional (default True): False when the next call acts from the
+            queue without reading ``obs`` (a chunked policy between chunks). The loop then skips
+            building the step's event frame unless an observer needs it (~1.5 ms a step for a
+            346x260 count frame); ``obs["event_window"]`` is there either way.
 
     Methods:
         reset(): forget the last episode; called after every ``env.reset``.
@@ -246,11 +251,12 @@ def run_episode(
     policy.reset()
     task = str(env.unwrapped.task)
     frame = window = None
+    every_frame = bool(observers)  # observers see the frame of every step; the policy may not need it
     if builder is not None:
         builder.reset()
         builder.append(obs["events"])
         window = EventWindowView(builder, int(info["t_us"]))
-        frame = window.frame()
+        frame = window.frame() if every_frame else None
     view = StepView(0, obs, info, task, frame, window=window)
     for o in observers:
         o.on_reset(view)
@@ -261,6 +267,8 @@ def run_episode(
         if max_steps is not None and steps >= max_steps:
             end = "max steps"
             break
+        if reads_frame and frame is None and getattr(policy, "reads_observation", True):
+            frame = window.frame()
         action = policy(policy_input(obs, task, frame, window) if reads_frame else policy_input(obs, task, None))
         for o in observers:
             o.on_action(view, action)
@@ -270,7 +278,7 @@ def run_episode(
         if builder is not None:
             builder.append(obs["events"])
             window = EventWindowView(builder, int(info["t_us"]))
-            frame = window.frame()
+            frame = window.frame() if every_frame else None
         view = StepView(steps, obs, info, task, frame, action, float(reward), bool(terminated), bool(truncated), window)
         for o in observers:
             o.on_step(view)

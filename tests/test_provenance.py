@@ -72,3 +72,22 @@ def test_the_context_names_the_vector_extensions_and_the_kernel_level_torch_runs
         check=True,
     )
     assert lowered.stdout.strip() == "DEFAULT"  # what a result made under a lowered level records
+
+
+def test_the_context_names_the_cpu_numba_compiles_for():
+    import os
+    import sys
+
+    from llvmlite import binding
+
+    assert provenance.run_context()["numba_cpu_target"] == (
+        os.environ.get("NUMBA_CPU_NAME") or binding.get_host_cpu_name()
+    )
+    forced = subprocess.run(
+        [sys.executable, "-c", "from evla_sim.provenance import numba_cpu_target as t; print(t())"],
+        env={**os.environ, "NUMBA_CPU_NAME": "haswell"},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert forced.stdout.strip() == "haswell"  # AVX2 code on any machine: the speed figures say so

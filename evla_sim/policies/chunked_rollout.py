@@ -74,6 +74,12 @@ class ChunkedRolloutPolicy:
     def queued_actions(self) -> int:
         return self.policy.queued_actions
 
+    @property
+    def reads_observation(self) -> bool:
+        """Whether the next call reads its observation: only when it predicts a new chunk (the
+        queue is empty); between chunks it returns a queued action."""
+        return self.policy.queued_actions == 0
+
     def replan(self) -> None:
         """Drop the queued actions: the next call predicts a new chunk."""
         self.policy.reset()

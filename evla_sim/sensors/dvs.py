@@ -15,6 +15,7 @@ import numpy as np
 
 from evla_sim.events.types import EVENT_DTYPE, empty_events
 from evla_sim.sensors import _dvs_kernels
+from evla_sim.sensors._filter_gain import filter_gain
 from evla_sim.sensors.config import DvsConfig
 
 _NEVER_US = np.iinfo(np.int64).min // 4
@@ -107,15 +108,14 @@ class DvsSimulator:
         leak = cfg.leak_rate_hz if cfg.noise else 0.0
         shot = cfg.shot_noise_hz_at_1lux if cfg.noise else 0.0
         log_intensity = self._log_intensity(frame, lux)
-        gain = np.multiply(self._cutoff_hz, np.float32(-2.0 * np.pi * dt_s), out=self._gain)
-        np.expm1(gain, out=gain)
-        np.negative(gain, out=gain)  # 1 - exp(-2 pi fc dt)
         flat = (self._intensity.reshape(-1), self._cutoff_hz.reshape(-1))
+        gain = self._gain.reshape(-1)
+        filter_gain(flat[1], np.float32(-2.0 * np.pi * dt_s), gain)  # 1 - exp(-2 pi fc dt)
         n_active = _dvs_kernels.dvs_advance(
             flat[0],
             log_intensity.reshape(-1),
             flat[1],
-            gain.reshape(-1),
+            gain,
             dt_s,
             self._on32,
             self._off32,

@@ -199,10 +199,17 @@ class EvlaPolicy(PreTrainedPolicy):
         """Re-seed the policy's generator (image dropout, augmentation)."""
         self._generator.manual_seed(int(seed))
 
+    def _ensure_eval(self) -> None:
+        """Switch to eval mode unless already in it: ``eval()`` walks every submodule (~1.5 ms
+        a call for the CNN adapter on one CPU thread), and ``select_action`` runs every control
+        step."""
+        if self.training:
+            self.eval()
+
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """(B, chunk_size, 6) normalised actions for a pre-processed batch (eval mode)."""
-        self.eval()
+        self._ensure_eval()
         check_batch(batch, self.config, with_action=False)
         return self.model(batch)
 
@@ -211,7 +218,7 @@ class EvlaPolicy(PreTrainedPolicy):
         """(B, 6): the next action; a new chunk is predicted only when the queue is empty
         (synchronous chunks), and its first ``n_action_steps`` actions are queued. With
         ``temporal_ensemble_coeff`` set, a chunk every call and the ensembled action (ACT)."""
-        self.eval()
+        self._ensure_eval()
         if self._ensembler is not None:
             return self._ensembler.update(self.predict_action_chunk(batch))
         if len(self._action_queue) == 0:
