@@ -9,8 +9,8 @@ algorithm (Sun Microsystems, 1993; the ``s_expm1f.c`` that glibc ships, from whi
 constants are taken), restricted to x <= 0 and written without branches, so that one loop
 over all pixels compiles to vector code: argument reduction x = k ln2 + r with ln2 split
 into a high and a low part, a rational approximation of expm1(r), and the reconstruction
-2^k (1 + expm1(r)) - 1. Multiplying by 2^k is exact here (the results are normal numbers),
-so it equals fdlibm's exponent-field addition.
+2^k (1 + expm1(r)) - 1. fdlibm adds k to the exponent field; here the product with 2^k,
+built from its bits, does the same exactly (the products are normal numbers).
 
 The kernels are compiled without ``fastmath``: every operation is the IEEE float32 operation
 fdlibm performs, in the same order, with no fused multiply-add, so the result is the same on
@@ -42,7 +42,7 @@ Q5 = _F(-2.0109921195e-07)  # 0xb457edbb
 HALF_LN2 = _F(0.34657359)  # 0x3eb17218: below it, no argument reduction
 THREE_HALVES_LN2 = _F(1.0397208)  # 0x3f851592: below it, k = -1 directly
 SATURATION = _F(18.714973)  # 0x4195b844, 27 ln2: at and beyond it, expm1 = -1 in float32
-TINY = _F(5.9604645e-08)  # 0x33000000, 2^-24: below it, expm1(x) = x
+TINY = _F(2.0**-25)  # 0x33000000: below it, expm1(x) = x
 
 
 @intrinsic

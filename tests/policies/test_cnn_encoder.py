@@ -2,6 +2,8 @@
 the adapter equal to the image encoder at initialisation, training signal for every fusion mode,
 a checkpoint round trip, the parameter budget at the study's size, and bad config values."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -188,3 +190,68 @@ def test_the_joint_frozen_image_stage_trains_all_but_the_image_encoder():
     assert {id(p) for p in (*encoder.readout.parameters(), *policy.model.head.parameters())} <= trainable
     with pytest.raises(ValueError, match="train_stage='joint_frozen_image' applies to fusion='adapter' only"):
         tiny("image", train_stage="joint_frozen_image")
+
+
+def _perturbed_fusion(policy, seed=3):
+    """Give every fusion's last convolution random weights (it starts at zero)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        for fuse in policy.model.encoder.fuse:
+            last = fuse[-1] if isinstance(fuse, torch.nn.Sequential) else fuse
+            torch.nn.init.normal_(last.weight, std=0.2)
+
+
+def test_the_lit_fusion_penalty_is_the_event_terms_energy_in_the_kept_samples():
+    """With ``image_dropout=0`` every sample is lit: the loss is the L1 loss plus the penalty
+    times the mean relative energy that :meth:`CnnEncoder.forward` reports, which is zero for
+    the zero-initialised fusion and equals a by-hand sum of the fusion terms' mean squares."""
+    config = tiny("adapter", cnn_fuse="mlp", image_dropout=0.0, lit_fusion_penalty=2.0)
+    policy = make(config)
+    batch = batch_for(config)
+    policy.train()
+    loss, info = policy.forward(batch)
+    assert info["lit_fusion_energy"] == 0.0 and float(loss) == pytest.approx(info["l1_loss"])
+    _perturbed_fusion(policy)
+    encoder = policy.model.encoder
+    with torch.no_grad():
+        f, e = encoder.stem(batch[IMAGE_KEY]), encoder.stem(batch[EVENT_FRAME_KEY])
+        by_hand = []
+        for stage, event_stage, fuse in zip(encoder.stages, encoder.event_stages, encoder.fuse):
+            f, e = stage(f), event_stage(e)
+            term = fuse(torch.cat([f, e], dim=1))
+            by_hand.append((term**2).mean(dim=(1, 2, 3)) / (f**2).mean(dim=(1, 2, 3)))
+            f = f + term
+        _, energy = encoder(batch[IMAGE_KEY], batch[EVENT_FRAME_KEY], fusion_energy=True)
+    assert torch.allclose(energy, torch.stack(by_hand).mean(dim=0))
+    loss, info = policy.forward(batch)
+    assert info["lit_fusion_energy"] > 0
+    assert info["lit_fusion_energy"] == pytest.approx(float(energy.mean()), rel=1e-5)
+    assert float(loss) == pytest.approx(info["l1_loss"] + 2.0 * info["lit_fusion_energy"], rel=1e-5)
+    loss.backward()
+    assert policy.model.encoder.fuse[0][-1].weight.grad.abs().sum() > 0
+
+
+def test_the_lit_fusion_penalty_skips_the_dropped_samples():
+    """``image_dropout=1``: every sample's frame is dropped (dark), none is lit, so the penalty
+    adds nothing, however large the event term."""
+    config = tiny("adapter", cnn_fuse="mlp", image_dropout=1.0, lit_fusion_penalty=5.0)
+    policy = make(config)
+    _perturbed_fusion(policy)
+    policy.train()
+    loss, info = policy.forward(batch_for(config))
+    assert info["image_dropped"] == 1.0 and info["lit_fusion_energy"] == 0.0
+    assert float(loss) == pytest.approx(info["l1_loss"])
+
+
+@pytest.mark.parametrize("bad", [-0.5, float("nan"), float("inf"), "1", True])
+def test_a_bad_lit_fusion_penalty_is_named(bad):
+    with pytest.raises(
+        ValueError, match=re.escape(f"EvlaConfig.lit_fusion_penalty must be a finite number >= 0; got {bad!r}")
+    ):
+        tiny("adapter", lit_fusion_penalty=bad)
+
+
+@pytest.mark.parametrize("changes", [{"fusion": "image"}, {"fusion": "adapter", "encoder": "vit", "patch_size": 8}])
+def test_the_lit_fusion_penalty_needs_the_cnn_adapter(changes):
+    with pytest.raises(ValueError, match="lit_fusion_penalty=1.0 applies to fusion='adapter' with encoder='cnn' only"):
+        EvlaConfig(**{**TINY, **changes, "lit_fusion_penalty": 1.0})

@@ -143,19 +143,32 @@ class CnnEncoder(nn.Module):
             self.event_stages = make_stages(stem, channels, config.cnn_blocks)
             self.fuse = nn.ModuleList(make_fuse(c, config.cnn_fuse) for c in channels)
 
-    def forward(self, image: Tensor, events: Tensor | None = None) -> Tensor:
+    def forward(
+        self, image: Tensor, events: Tensor | None = None, fusion_energy: bool = False
+    ) -> Tensor | tuple[Tensor, Tensor]:
+        """(B, feature_dim) features; with ``fusion_energy`` (adapter only) also (B,): per
+        sample, the mean over the fusion stages of mean(Fuse_k(.)^2) / mean(F^2), the energy of
+        the event term each stage adds relative to the image features it is added to (0 while
+        the fusion adds nothing)."""
         f = self.stem(image)
         if not self.adapter:
+            if fusion_energy:
+                raise ValueError("fusion_energy needs the event adapter")
             for stage in self.stages:
                 f = stage(f)
             return self.readout(f)
         if events is None:
             raise ValueError("the event adapter needs the event frame")
         e = self.stem(events)
+        energy = []
         for stage, event_stage, fuse in zip(self.stages, self.event_stages, self.fuse, strict=True):
             f, e = stage(f), event_stage(e)
-            f = f + fuse(torch.cat([f, e], dim=1))
-        return self.readout(f)
+            term = fuse(torch.cat([f, e], dim=1))
+            if fusion_energy:
+                energy.append(term.pow(2).mean(dim=(1, 2, 3)) / f.pow(2).mean(dim=(1, 2, 3)).clamp_min(1e-6))
+            f = f + term
+        features = self.readout(f)
+        return (features, torch.stack(energy).mean(dim=0)) if fusion_energy else features
 
     def adapter_named_parameters(self):
         """(name, parameter) of the adapter's own modules, the event branch and the fusion

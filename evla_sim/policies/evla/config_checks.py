@@ -169,6 +169,14 @@ def check_fusion(config) -> None:
         raise ValueError(
             f"EvlaConfig.event_dropout={config.event_dropout!r} applies to fusion='adapter' only; fusion is {config.fusion!r}"
         )
+    penalty = config.lit_fusion_penalty
+    if not is_finite_real(penalty) or penalty < 0:
+        raise ValueError(f"EvlaConfig.lit_fusion_penalty must be a finite number >= 0; got {penalty!r}")
+    if penalty > 0 and (config.fusion != "adapter" or config.encoder != "cnn"):
+        raise ValueError(
+            f"EvlaConfig.lit_fusion_penalty={penalty!r} applies to fusion='adapter' with encoder='cnn' only; "
+            f"got fusion={config.fusion!r}, encoder={config.encoder!r}"
+        )
     if not isinstance(config.dark_events, bool):
         raise ValueError(f"EvlaConfig.dark_events must be True or False; got {config.dark_events!r}")
     if config.dark_events and (config.fusion != "adapter" or config.image_dropout <= 0):

@@ -134,6 +134,13 @@ class EvlaConfig(PreTrainedConfig):
             frame of a sample whose APS frame is kept is replaced by an all-zero frame (no events:
             a still scene's frame), so that the fused policy also learns to act from the lit
             frame alone (modality dropout, the image dropout's converse); 0: off.
+        lit_fusion_penalty: adapter with ``encoder="cnn"`` only: the weight of a penalty on the
+            fusion's event term in the samples whose APS frame is kept (not dropped): the mean
+            over the fusion stages of the event term's mean square relative to the image
+            features' (:meth:`CnnEncoder.forward`), averaged over those samples and added to the
+            L1 loss. It asks the fusion to add events only where the frame is dark; the MLP
+            fusion (``cnn_fuse="mlp"``), which sees the image features, can learn that gate, a
+            linear one cannot. 0: off.
         train_stage: adapter only: ``"joint"`` (everything trains), ``"events"`` (the paper's
             Event stage: only the adapter's own modules train, the event branch and the fusion;
             the image encoder, its readout and the action head stay as they are, which is
@@ -201,6 +208,7 @@ class EvlaConfig(PreTrainedConfig):
     dark_dropout_lux: list[float] = field(default_factory=lambda: [2.0, 25.0])
     dark_events: bool = False
     event_dropout: float = 0.0
+    lit_fusion_penalty: float = 0.0
     train_stage: str = "joint"
 
     random_shift_px: int = 0

@@ -119,14 +119,20 @@ class EvlaModel(nn.Module):
         )
 
     def features(
-        self, batch: dict[str, Tensor], drop_image: Tensor | None = None, drop_events: Tensor | None = None
-    ) -> Tensor:
+        self,
+        batch: dict[str, Tensor],
+        drop_image: Tensor | None = None,
+        drop_events: Tensor | None = None,
+        fusion_energy: bool = False,
+    ) -> Tensor | tuple[Tensor, Tensor]:
         """The visual feature (B, encoder.feature_dim). ``drop_image``: (B,) bool, adapter only:
         samples whose APS frame is replaced by their dark frame (``batch[DARK_IMAGE_KEY]``, the
         shape of the APS input) or, where the batch has none, by a black (all-zero) frame; their
         event frame then by their dark event frame where the batch has one
         (``batch[DARK_EVENTS_KEY]``, ``dark_events``), else it stays. ``drop_events``: (B,) bool,
-        adapter only: samples whose event frame is replaced by an all-zero one (no events)."""
+        adapter only: samples whose event frame is replaced by an all-zero one (no events).
+        ``fusion_energy`` (CNN adapter): also the (B,) relative energy of the fusion's event
+        term (:meth:`CnnEncoder.forward`)."""
         keys = self.config.image_keys
         first = batch[keys[0]]
         events = batch[EVENT_FRAME_KEY] if self.config.fusion == "adapter" else None
@@ -139,14 +145,26 @@ class EvlaModel(nn.Module):
                 events = _replace_samples(events, batch[DARK_EVENTS_KEY], drop_image, EVENT_FRAME_KEY, DARK_EVENTS_KEY)
         if events is not None and drop_events is not None and bool(drop_events.any()):
             events = _replace_samples(events, torch.zeros_like(events), drop_events, EVENT_FRAME_KEY, "no events")
+        if fusion_energy:
+            return self.encoder(first, events, fusion_energy=True)
         return self.encoder(first, events)
 
     def forward(
-        self, batch: dict[str, Tensor], drop_image: Tensor | None = None, drop_events: Tensor | None = None
-    ) -> Tensor:
-        feat = self.features(batch, drop_image, drop_events)
+        self,
+        batch: dict[str, Tensor],
+        drop_image: Tensor | None = None,
+        drop_events: Tensor | None = None,
+        fusion_energy: bool = False,
+    ) -> Tensor | tuple[Tensor, Tensor]:
+        """(B, chunk_size, 6) normalised actions; with ``fusion_energy`` also the (B,) relative
+        energy of the fusion's event term (:meth:`features`)."""
+        feat = self.features(batch, drop_image, drop_events, fusion_energy)
+        energy = None
+        if fusion_energy:
+            feat, energy = feat
         out = self.head(torch.cat([feat, batch[STATE_KEY].to(feat.dtype)], dim=-1))
-        return out.view(-1, self.config.chunk_size, ACTION_DIM)
+        out = out.view(-1, self.config.chunk_size, ACTION_DIM)
+        return (out, energy) if fusion_energy else out
 
 
 class EvlaPolicy(PreTrainedPolicy):
@@ -245,7 +263,9 @@ class EvlaPolicy(PreTrainedPolicy):
         return drop if drop_image is None else drop & ~drop_image
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
-        """L1 loss of the predicted chunk against ``batch["action"]`` (normalised units)."""
+        """L1 loss of the predicted chunk against ``batch["action"]`` (normalised units), plus
+        ``lit_fusion_penalty`` times the fusion's relative event energy in the samples whose APS
+        frame is kept."""
         size = check_batch(batch, self.config, with_action=True)
         info: dict[str, float] = {}
         if self.training and self.config.augment:
@@ -268,7 +288,12 @@ class EvlaPolicy(PreTrainedPolicy):
             info["image_dropped"] = float(drop.float().mean())
             info["dark_frames"] = float(DARK_IMAGE_KEY in batch)  # 1: relit frames, 0: black ones
             info["dark_events"] = float(DARK_EVENTS_KEY in batch)  # 1: the dark frames' event frames
-        pred = self.model(batch, drop, drop_events)
+        penalty = self.config.lit_fusion_penalty
+        energy = None
+        if penalty > 0:
+            pred, energy = self.model(batch, drop, drop_events, fusion_energy=True)
+        else:
+            pred = self.model(batch, drop, drop_events)
         target = batch[ACTION_KEY]
         err = F.l1_loss(pred, target, reduction="none")
         if "action_is_pad" in batch:
@@ -277,4 +302,9 @@ class EvlaPolicy(PreTrainedPolicy):
         else:
             loss = err.mean()
         info["l1_loss"] = float(loss.detach())
+        if energy is not None:
+            lit = energy if drop is None else energy[~drop]
+            lit_energy = lit.mean() if lit.numel() else energy.sum() * 0.0
+            info["lit_fusion_energy"] = float(lit_energy.detach())
+            loss = loss + penalty * lit_energy
         return loss, info
