@@ -393,9 +393,15 @@ def test_each_fusion_mode_drives_the_env(fusion):
         check_policy(policy)
         assert policy.event_frame == spec_for(fusion) and policy.done is False
         log = ActionLog()
-        queued = []
+        queued, reads = [], []
 
         class Queue(RolloutObserver):
+            def on_reset(self, step):
+                reads.append(policy.reads_observation)
+
+            def on_step(self, step):
+                reads.append(policy.reads_observation)
+
             def on_action(self, step, action):
                 queued.append(policy.queued_actions)
 
@@ -405,6 +411,7 @@ def test_each_fusion_mode_drives_the_env(fusion):
     assert outcome.steps == 5 and len(log.actions) == 5
     assert all(a.shape == (6,) and a.dtype == np.float32 and np.isfinite(a).all() for a in log.actions)
     assert queued == [2, 1, 0, 2, 1]  # synchronous chunks of n_action_steps=3: re-planned only when empty
+    assert reads == [True, False, False, True, False, False]  # it reads its observation only to re-plan
     assert (outcome.event_frame is None) == (fusion == "image")
 
 

@@ -106,6 +106,36 @@ def test_the_frame_is_the_spec_frame_of_the_episode_events(env):
         )
 
 
+class ChunkingExpert(SeeingExpert):
+    """Reads its observation every ``every`` calls only, like a chunked policy between chunks."""
+
+    def __init__(self, env, every=5):
+        super().__init__(env)
+        self.every, self.calls = every, 0
+
+    @property
+    def reads_observation(self):
+        return self.calls % self.every == 0
+
+    def __call__(self, obs):
+        self.calls += 1
+        return super().__call__(obs)
+
+
+def test_without_observers_the_frame_is_built_only_where_the_policy_reads_it(env):
+    """A policy that reads its observation every 5th step gets the event frame exactly there,
+    the same frame an observed rollout builds at that step; the window is there at every step."""
+    lazy = ChunkingExpert(env)
+    run_episode(env, lazy, seed=2, max_steps=12)
+    given = [("event_frame" in obs, "event_window" in obs) for obs in lazy.inputs]
+    assert given == [(i % 5 == 0, True) for i in range(12)]
+    watched, log = ChunkingExpert(env), Recorder()
+    run_episode(env, watched, seed=2, observers=[log], max_steps=12)
+    assert all("event_frame" in obs for obs in watched.inputs)  # observers need every frame
+    for i in (0, 5, 10):
+        np.testing.assert_array_equal(lazy.inputs[i]["event_frame"], watched.inputs[i]["event_frame"])
+
+
 def test_no_frame_is_built_for_a_policy_that_reads_none_unless_asked(env):
     log = Recorder()
     run_episode(env, for_env(env), seed=0, observers=[log], max_steps=2)
