@@ -4,13 +4,13 @@
 The filter needs the gain for every pixel and frame interval. Computed by ``numpy.expm1`` it
 cost ~12 ns per pixel on an AVX2 machine (numpy calls the C library's scalar ``expm1f`` there)
 and gave other bits on an AVX-512 one (numpy calls Intel's SVML there), so the events of one
-scene depended on the CPU. The expm1 here is fdlibm's
-algorithm (Sun Microsystems, 1993; the ``s_expm1f.c`` that glibc ships, from which these
-constants are taken), restricted to x <= 0 and written without branches, so that one loop
-over all pixels compiles to vector code: argument reduction x = k ln2 + r with ln2 split
-into a high and a low part, a rational approximation of expm1(r), and the reconstruction
-2^k (1 + expm1(r)) - 1. fdlibm adds k to the exponent field; here the product with 2^k,
-built from its bits, does the same exactly (the products are normal numbers).
+scene depended on the CPU. The expm1 here is fdlibm's algorithm (Sun Microsystems, 1993; the
+``s_expm1f.c`` that glibc ships, from which these constants are taken), restricted to x <= 0
+and written without branches, so that one loop over all pixels compiles to vector code:
+argument reduction x = k ln2 + r with ln2 split into a high and a low part, a rational
+approximation of expm1(r), and the reconstruction 2^k (1 + expm1(r)) - 1. fdlibm adds k to
+the exponent field; here the product with 2^k, built from its bits, does the same exactly (the
+products are normal numbers).
 
 The kernels are compiled without ``fastmath``: every operation is the IEEE float32 operation
 fdlibm performs, in the same order, with no fused multiply-add, so the result is the same on
