@@ -115,9 +115,9 @@ def test_a_full_dropout_step_uses_the_dark_frames(dataset, tmp_path, monkeypatch
     calls = []  # the training loop passes the dark frames through to the model
     features = EvlaModel.features
 
-    def spy(self, b, drop_image=None, drop_events=None):
+    def spy(self, b, drop_image=None, drop_events=None, fusion_energy=False):
         calls.append(DARK_IMAGE_KEY in b and drop_image is not None and bool(drop_image.all()))
-        return features(self, b, drop_image, drop_events)
+        return features(self, b, drop_image, drop_events, fusion_energy)
 
     monkeypatch.setattr(EvlaModel, "features", spy)
     result = train(cache, config, tmp_path / "run", steps=2, batch_size=8, checkpoint_every=10, progress=False)
