@@ -56,38 +56,37 @@ def test_outside_git_there_is_no_commit(tmp_path):
     assert provenance.git_commit(tmp_path) is None
 
 
-def test_the_context_names_the_vector_extensions_and_the_kernel_level_torch_runs():
-    pytest.importorskip("torch")
+def _provenance_call(function: str, **env_changes: str) -> str:
+    """What ``evla_sim.provenance.<function>()`` prints in a fresh interpreter with ``env_changes``."""
     import os
     import sys
 
-    context = provenance.run_context()
-    assert set(context["cpu_vector_extensions"]) <= set(provenance.VECTOR_FLAGS)
-    assert context["torch_cpu_capability"]
-    lowered = subprocess.run(
-        [sys.executable, "-c", "from evla_sim.provenance import torch_cpu_capability as c; print(c())"],
-        env={**os.environ, "ATEN_CPU_CAPABILITY": "default"},
+    done = subprocess.run(
+        [sys.executable, "-c", f"from evla_sim.provenance import {function} as f; print(f())"],
+        env={**os.environ, **env_changes},
         capture_output=True,
         text=True,
         check=True,
     )
-    assert lowered.stdout.strip() == "DEFAULT"  # what a result made under a lowered level records
+    return done.stdout.strip()
+
+
+def test_the_context_names_the_vector_extensions_and_the_kernel_level_torch_runs():
+    pytest.importorskip("torch")
+    context = provenance.run_context()
+    assert set(context["cpu_vector_extensions"]) <= set(provenance.VECTOR_FLAGS)
+    assert context["torch_cpu_capability"]
+    lowered = _provenance_call("torch_cpu_capability", ATEN_CPU_CAPABILITY="default")
+    assert lowered == "DEFAULT"  # what a result made under a lowered level records
 
 
 def test_the_context_names_the_cpu_numba_compiles_for():
     import os
-    import sys
 
     from llvmlite import binding
 
     assert provenance.run_context()["numba_cpu_target"] == (
         os.environ.get("NUMBA_CPU_NAME") or binding.get_host_cpu_name()
     )
-    forced = subprocess.run(
-        [sys.executable, "-c", "from evla_sim.provenance import numba_cpu_target as t; print(t())"],
-        env={**os.environ, "NUMBA_CPU_NAME": "haswell"},
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    assert forced.stdout.strip() == "haswell"  # AVX2 code on any machine: the speed figures say so
+    forced = _provenance_call("numba_cpu_target", NUMBA_CPU_NAME="haswell")
+    assert forced == "haswell"  # AVX2 code on any machine: the speed figures say so

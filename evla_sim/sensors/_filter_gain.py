@@ -99,13 +99,6 @@ def expm1_nonpositive(x):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def expm1_nonpositive_array(x, out):
-    """out[i] = expm1(x[i]) for float32 arrays of equal size with every x[i] <= 0."""
-    for i in range(x.size):
-        out[i] = expm1_nonpositive(x[i])
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
 def filter_gain(cutoff_hz, minus_two_pi_dt, out):
     """out = 1 - exp(-2 pi fc dt) per pixel: the step gain of a first-order low-pass of cutoff
     fc = ``cutoff_hz`` (Hz, float32) over an interval dt with its input held, given

@@ -68,7 +68,7 @@ class DvsSimulator:
         self._intensity = np.zeros(shape, dtype=np.float32)
         self._log_buf = np.zeros(shape, dtype=np.float32)
         self._cutoff_hz = np.zeros(shape, dtype=np.float32)
-        self._gain = np.zeros(shape, dtype=np.float32)
+        self._gain = np.zeros(n, dtype=np.float32)  # flat, like the kernels' per-pixel state
         self._out = (  # event buffers, grown when a frame pair has more events than they hold
             np.empty(16_384, np.uint16),
             np.empty(16_384, np.uint16),
@@ -109,13 +109,12 @@ class DvsSimulator:
         shot = cfg.shot_noise_hz_at_1lux if cfg.noise else 0.0
         log_intensity = self._log_intensity(frame, lux)
         flat = (self._intensity.reshape(-1), self._cutoff_hz.reshape(-1))
-        gain = self._gain.reshape(-1)
-        filter_gain(flat[1], np.float32(-2.0 * np.pi * dt_s), gain)  # 1 - exp(-2 pi fc dt)
+        filter_gain(flat[1], np.float32(-2.0 * np.pi * dt_s), self._gain)  # 1 - exp(-2 pi fc dt)
         n_active = _dvs_kernels.dvs_advance(
             flat[0],
             log_intensity.reshape(-1),
             flat[1],
-            gain,
+            self._gain,
             dt_s,
             self._on32,
             self._off32,

@@ -10,9 +10,17 @@ import numpy as np
 import pytest
 
 from evla_sim.sensors import _filter_gain
-from evla_sim.sensors._filter_gain import expm1_nonpositive_array, filter_gain
+from evla_sim.sensors._filter_gain import filter_gain
 
 from .helpers import camera
+
+
+def _expm1(x: np.ndarray) -> np.ndarray:
+    """The kernel's expm1 of float32 x <= 0, through ``filter_gain`` with the factor -1 (the
+    product -x * -1 and the final negation are exact)."""
+    gain = np.empty_like(x)
+    filter_gain(-x, np.float32(-1.0), gain)
+    return -gain
 
 
 def _numpy_calls_the_c_librarys_expm1f() -> bool:
@@ -43,16 +51,14 @@ def _negative_floats(stride: int) -> np.ndarray:
 def test_expm1_is_bit_for_bit_the_c_librarys_expm1f():
     # the whole negative range was checked once, all 1.1e9 floats down to -32; here every 97th
     x = _negative_floats(97)
-    out = np.empty_like(x)
-    expm1_nonpositive_array(x, out)
+    out = _expm1(x)
     mismatch = out.view(np.uint32) != np.expm1(x).view(np.uint32)
     assert not mismatch.any(), f"{mismatch.sum()} of {x.size} differ, e.g. at {x[mismatch][:5]}"
 
 
 def test_expm1_is_within_one_ulp_of_the_exact_value():
     x = _negative_floats(1009)
-    out = np.empty_like(x)
-    expm1_nonpositive_array(x, out)
+    out = _expm1(x)
     exact = np.expm1(x.astype(np.float64))
     ulp = np.spacing(np.abs(exact.astype(np.float32)))
     assert np.all(np.abs(out - exact) <= ulp)

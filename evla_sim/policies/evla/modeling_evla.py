@@ -304,7 +304,7 @@ class EvlaPolicy(PreTrainedPolicy):
         info["l1_loss"] = float(loss.detach())
         if energy is not None:
             lit = energy if drop is None else energy[~drop]
-            lit_energy = lit.mean() if lit.numel() else energy.sum() * 0.0
+            lit_energy = lit.mean() if lit.numel() else energy.new_zeros(())  # every frame dropped
             info["lit_fusion_energy"] = float(lit_energy.detach())
             loss = loss + penalty * lit_energy
         return loss, info
