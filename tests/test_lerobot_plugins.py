@@ -187,14 +187,14 @@ def _lerobot_train(dataset_root: Path, out: Path, policy_args: list[str]) -> Pat
     return out / "checkpoints" / "last" / "pretrained_model"
 
 
-def _score_with_evla_bench(checkpoint: Path):
+def _score_with_evla_bench(checkpoint: Path, steps: int = 2):
     from evla_sim.policies import load_recipe, make_policy
     from evla_sim.rollout import run_episode
 
     recipe = load_recipe(str(checkpoint))
     env = gym.make("EVLA/PickPlace-v0", width=128, height=96)
     try:
-        outcome = run_episode(env, make_policy(recipe, env), seed=0, options={"config": 0}, max_steps=2)
+        outcome = run_episode(env, make_policy(recipe, env), seed=0, options={"config": 0}, max_steps=steps)
     finally:
         env.close()
     return recipe, outcome
@@ -202,13 +202,18 @@ def _score_with_evla_bench(checkpoint: Path):
 
 @needs_plugins
 @pytest.mark.slow
-def test_lerobot_train_trains_the_small_family_on_an_evla_dataset(dataset, tmp_path):
+@pytest.mark.parametrize("motion_steps", [0, 2])
+def test_lerobot_train_trains_the_small_family_on_an_evla_dataset(dataset, tmp_path, motion_steps):
+    """With the motion input LeRobot's dataset gives the state's (and the images') history
+    through ``observation_delta_indices``; evla-bench then runs it past one chunk."""
     tiny = ["--policy.vit_dim=32", "--policy.vit_depth=2", "--policy.vit_heads=2", "--policy.head_hidden_dim=32"]
-    ckpt = _lerobot_train(dataset, tmp_path / "train", ["--policy.type=evla", "--policy.fusion=adapter", *tiny])
+    policy = ["--policy.type=evla", "--policy.fusion=adapter", f"--policy.motion_steps={motion_steps}", *tiny]
+    ckpt = _lerobot_train(dataset, tmp_path / "train", policy)
     config = json.loads((ckpt / "config.json").read_text())
     assert config["type"] == "evla" and not {"events_index", "observation.events_index"} & set(config["input_features"])
-    recipe, outcome = _score_with_evla_bench(ckpt)
-    assert recipe.event_frame is not None and outcome.steps == 2
+    assert config["motion_steps"] == motion_steps
+    recipe, outcome = _score_with_evla_bench(ckpt, steps=6)
+    assert recipe.event_frame is not None and outcome.steps == 6
 
 
 @needs_plugins

@@ -4,7 +4,9 @@
 Per control step: the observation (``run_episode``'s :func:`~evla_sim.rollout.policy_input`)
 -> the family's ``model_input`` -> the pre-processor (batch dim, normalisation) ->
 ``policy.select_action`` (a new chunk only when the queue is empty) -> the post-processor
-(unnormalise) -> float32 (6,) joint targets in LeRobot SO100 units.
+(unnormalise) -> float32 (6,) joint targets in LeRobot SO100 units. Between chunks a policy
+that reads the state at every step (``reads_state_every_step``: the motion input's history)
+gets the pre-processed state alone.
 
 Overlay fusion (Eqs. 4-5) needs the raw events of the window, not the event representation:
 the adapter puts ``obs["event_window"].overlay(obs["image"])`` in ``obs["overlay"]``, from the
@@ -21,7 +23,8 @@ import numpy as np
 import torch
 
 from evla_sim.events.spec import EventFrameSpec
-from evla_sim.features import ACTION_KEY
+from evla_sim.features import ACTION_KEY, STATE_KEY
+from evla_sim.policies.observation import observation_state
 from evla_sim.values import finite_number
 
 
@@ -110,6 +113,10 @@ class ChunkedRolloutPolicy:
                 obs["overlay"] = window.overlay(np.asarray(obs["image"]))
             batch = self.preprocessor(self.model_input(obs))
             action = self.postprocessor(self.policy.select_action(batch))
+        elif getattr(self.policy, "reads_state_every_step", False):  # the motion input's history
+            action = self.postprocessor(
+                self.policy.select_action(self.preprocessor({STATE_KEY: observation_state(obs)}))
+            )
         else:
             action = self.postprocessor(self.policy.select_action({}))
         if isinstance(action, dict):

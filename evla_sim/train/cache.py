@@ -47,7 +47,7 @@ import os
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -150,6 +150,7 @@ class TrainingCache:
     episode_index: np.ndarray
     dark: np.ndarray | None = None
     dark_events: np.ndarray | None = None
+    _episode_starts: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
@@ -162,10 +163,22 @@ class TrainingCache:
             for k, d in self.manifest["stats"].items()
         }
 
-    def batch(self, indices: np.ndarray) -> dict[str, torch.Tensor]:
+    def earlier_indices(self, indices: np.ndarray, steps: int) -> np.ndarray:
+        """The frames ``steps`` control steps before ``indices``, each clamped at its episode's
+        first frame (LeRobot's padding of ``delta_timestamps`` before an episode's start)."""
+        if self._episode_starts is None:
+            episodes = np.asarray(self.episode_index)
+            first = np.r_[True, episodes[1:] != episodes[:-1]]
+            self._episode_starts = np.maximum.accumulate(np.where(first, np.arange(len(episodes)), 0))
+        idx = np.asarray(indices)
+        return np.maximum(idx - steps, self._episode_starts[idx])
+
+    def batch(self, indices: np.ndarray, motion_steps: int = 0) -> dict[str, torch.Tensor]:
         """The model batch (before normalisation) of the frames ``indices``: images (B, 3, H, W)
         float32 in [0, 1] (the dark frames too, under ``DARK_IMAGE_KEY`` and ``DARK_EVENTS_KEY``,
-        where the cache has them), state (B, 6), action (B, chunk, 6), action_is_pad (B, chunk)."""
+        where the cache has them), state (B, 6), action (B, chunk, 6), action_is_pad (B, chunk).
+        ``motion_steps`` k > 0 (``EvlaConfig.motion_steps``): the state is the pair (B, 2, 6)
+        of the frames k steps earlier (:meth:`earlier_indices`) and now."""
         idx = np.sort(np.asarray(indices))  # memory-map reads in order; the order is restored below
         order = np.argsort(np.argsort(np.asarray(indices), kind="stable"), kind="stable")
         frames = dict(self.images)
@@ -174,6 +187,9 @@ class TrainingCache:
                 frames[key] = array
         out = {k: torch.from_numpy(np.ascontiguousarray(a[idx][order])).float().div_(255.0) for k, a in frames.items()}
         out[STATE_KEY] = torch.from_numpy(np.ascontiguousarray(self.state[idx][order]))
+        if motion_steps:
+            earlier = torch.from_numpy(np.ascontiguousarray(self.state[self.earlier_indices(indices, motion_steps)]))
+            out[STATE_KEY] = torch.stack([earlier, out[STATE_KEY]], dim=1)
         out[ACTION_KEY] = torch.from_numpy(np.ascontiguousarray(self.action[idx][order]))
         out["action_is_pad"] = torch.from_numpy(np.ascontiguousarray(self.action_is_pad[idx][order]))
         return out

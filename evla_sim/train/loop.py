@@ -311,7 +311,7 @@ def train(
     try:
         for step in range(start, end):
             t0 = time.perf_counter()
-            batch = pre(cache.batch(batch_indices(step, n, batch_size, config.seed)))
+            batch = pre(cache.batch(batch_indices(step, n, batch_size, config.seed), config.motion_steps))
             lr = learning_rate(step, steps, config.optimizer_lr, lr_schedule)
             for group in optimizer.param_groups:
                 group["lr"] = lr

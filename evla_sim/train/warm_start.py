@@ -11,8 +11,9 @@ at step 0, exactly the image-only policy it came from.
 Rule: every tensor of the source must exist in the new policy with the same shape (so the
 encoder family, widths, input size, readout and chunk size must agree), and every tensor of the
 new policy that the source lacks must belong to the adapter's own modules (the event branch and
-the fusion): a source that would leave part of the image path at random initialisation is
-refused, naming the tensors.
+the fusion) or to the motion input (``EvlaConfig.motion_steps``), all zero-initialised where
+they join the image path: a source that would leave part of the image path at random
+initialisation is refused, naming the tensors.
 
 The run records where it started in ``<out>/warm_start.json`` (the source folder, relative to
 the working directory when inside it, the SHA-256
@@ -77,12 +78,14 @@ def warm_start(policy: EvlaPolicy, source: str | Path) -> dict:
             f"input size, readout or chunk size): {'; '.join(shapes[:5])}"
         )
     adapter_names = {f"model.encoder.{name}" for name, _ in policy.model.encoder.adapter_named_parameters()}
+    if policy.model.motion is not None:
+        adapter_names |= {f"model.motion.{name}" for name, _ in policy.model.motion.named_parameters()}
     new = sorted(k for k in target if k not in weights)
     outside = [k for k in new if k not in adapter_names]
     if outside:
         raise WarmStartError(
             f"--init-from {str(source)!r} lacks {len(outside)} tensors of the new policy outside the event "
-            f"adapter, which would stay random: {', '.join(outside[:5])}"
+            f"adapter and the motion input, which would stay random: {', '.join(outside[:5])}"
         )
     policy.load_state_dict(weights, strict=False)  # copies, converting float16 exports to the policy's dtype
     return {

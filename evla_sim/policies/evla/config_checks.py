@@ -54,6 +54,10 @@ def check_ints(config) -> None:
         raise ValueError(f"EvlaConfig.seed must be an integer; got {config.seed!r}")
     if config.n_obs_steps != 1:
         raise ValueError(f"EvlaConfig.n_obs_steps must be 1 (one observation per chunk); got {config.n_obs_steps!r}")
+    if not is_integer(config.motion_steps) or config.motion_steps < 0:
+        raise ValueError(
+            f"EvlaConfig.motion_steps must be 0 (off) or a positive integer (control steps); got {config.motion_steps!r}"
+        )
     if config.n_action_steps > config.chunk_size:
         raise ValueError(
             f"EvlaConfig.n_action_steps ({config.n_action_steps}) must be <= chunk_size ({config.chunk_size})"

@@ -56,7 +56,15 @@ class EvlaConfig(PreTrainedConfig):
     """Configuration of :class:`~evla_sim.policies.evla.EvlaPolicy`.
 
     Input / output:
-        n_obs_steps: 1 (one observation per chunk).
+        n_obs_steps: 1 (one observation per chunk; the arm's motion comes in by ``motion_steps``).
+        motion_steps: 0 (off) or k >= 1: the policy also reads the arm's motion, the normalised
+            joint state now minus k control steps ago (at 30 Hz, k = 3 spans 0.1 s; the state
+            of the episode's first step where the episode is younger), through a zero-initialised
+            linear input to the action head, so a policy warm-started from one without it acts
+            exactly as that one at step 0. The model's state input is then the pair (B, 2, 6)
+            [t - k, t] (``observation_delta_indices`` [-k, 0], as LeRobot's dataset gives it,
+            padding with the episode's first frame); when acting, the policy keeps the last k + 1
+            states itself (``select_action`` reads the state at every step).
         chunk_size: actions per predicted chunk (40 at 30 Hz: 1.33 s).
         n_action_steps: actions executed from each chunk before re-planning; equal to
             ``chunk_size`` by default: synchronous chunks, a new one only when the queue is empty
@@ -169,6 +177,7 @@ class EvlaConfig(PreTrainedConfig):
     """
 
     n_obs_steps: int = 1
+    motion_steps: int = 0
     chunk_size: int = 40
     n_action_steps: int = 40
     temporal_ensemble_coeff: float | None = None
@@ -279,8 +288,10 @@ class EvlaConfig(PreTrainedConfig):
             raise ValueError(f"EvlaConfig.input_features lacks {missing} for fusion={self.fusion!r}")
 
     @property
-    def observation_delta_indices(self) -> None:
-        return None
+    def observation_delta_indices(self) -> list[int] | None:
+        """[-motion_steps, 0] with the motion input (LeRobot then gives every observation key
+        its frame k steps earlier too; the policy reads the images' current frame), else None."""
+        return [-self.motion_steps, 0] if self.motion_steps else None
 
     @property
     def action_delta_indices(self) -> list[int]:

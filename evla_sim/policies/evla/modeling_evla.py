@@ -11,7 +11,10 @@ batch is the pre-processor's output: images (B, 3, H, W) float in [0, 1] under
 The model (:class:`EvlaModel`): the encoder (``config.encoder``: the ViT of :mod:`.encoder` or the
 CNN of :mod:`.cnn_encoder`) on the fusion mode's image input(s) -> feature vector (B,
 feature_dim: a flattened spatial readout by default); concatenated with the normalised state -> an MLP head
--> chunk_size x 6 normalised actions; L1 loss (as ACT's, over non-padded steps).
+-> chunk_size x 6 normalised actions; L1 loss (as ACT's, over non-padded steps). With
+``config.motion_steps`` k > 0 the state input is the pair (B, 2, 6) [t - k, t] and the head also
+reads the motion, state[t] - state[t - k], through a zero-initialised linear map added to its
+first layer (:class:`EvlaModel`).
 
 Fusion modes (``config.fusion``; paper Sec. 3.4):
 
@@ -74,7 +77,7 @@ def check_batch(batch: dict, config: EvlaConfig, with_action: bool) -> int:
     if not isinstance(batch, dict):
         raise ValueError(f"the batch must be a dict of tensors; got {type(batch).__name__}")
     expected = {key: (3, config.image_height, config.image_width) for key in config.image_keys}
-    expected[STATE_KEY] = (STATE_DIM,)
+    expected[STATE_KEY] = (2, STATE_DIM) if config.motion_steps else (STATE_DIM,)
     if with_action:
         expected[ACTION_KEY] = (config.chunk_size, ACTION_DIM)
     size = None
@@ -90,6 +93,19 @@ def check_batch(batch: dict, config: EvlaConfig, with_action: bool) -> int:
         elif value.shape[0] != size:
             raise ValueError(f"batch {key!r} has batch size {value.shape[0]}, the others {size}")
     return int(size)
+
+
+def current_frames(batch: dict, config: EvlaConfig) -> dict:
+    """``batch`` with each image input at its current frame: LeRobot's dataset, given
+    ``observation_delta_indices`` for the motion input, returns every observation key with its
+    history (B, 2, 3, H, W); the model reads the images' last frame only."""
+    stacked = [k for k in config.image_keys if isinstance(batch.get(k), Tensor) and batch[k].ndim == 5]
+    if not stacked:
+        return batch
+    batch = dict(batch)
+    for key in stacked:
+        batch[key] = batch[key][:, -1]
+    return batch
 
 
 def _replace_samples(inputs: Tensor, replacement, mask: Tensor, key: str, replacement_key: str) -> Tensor:
@@ -117,6 +133,11 @@ class EvlaModel(nn.Module):
             nn.GELU(),
             nn.Linear(h, config.chunk_size * ACTION_DIM),
         )
+        # The motion input: state[t] - state[t - k] into the head's first layer, zero at start.
+        self.motion = None
+        if config.motion_steps:
+            self.motion = nn.Linear(STATE_DIM, h, bias=False)
+            nn.init.zeros_(self.motion.weight)
 
     def features(
         self,
@@ -162,7 +183,12 @@ class EvlaModel(nn.Module):
         energy = None
         if fusion_energy:
             feat, energy = feat
-        out = self.head(torch.cat([feat, batch[STATE_KEY].to(feat.dtype)], dim=-1))
+        state = batch[STATE_KEY].to(feat.dtype)
+        if self.motion is None:
+            out = self.head(torch.cat([feat, state], dim=-1))
+        else:  # state (B, 2, 6): [t - k, t]
+            hidden = self.head[0](torch.cat([feat, state[:, -1]], dim=-1)) + self.motion(state[:, -1] - state[:, 0])
+            out = self.head[1:](hidden)
         out = out.view(-1, self.config.chunk_size, ACTION_DIM)
         return (out, energy) if fusion_energy else out
 
@@ -187,10 +213,13 @@ class EvlaPolicy(PreTrainedPolicy):
 
     def _stage_parameters(self, stage: str) -> set[int]:
         """ids of the parameters that train in the adapter's ``stage`` ("events": the event
-        branch and the fusion; "joint_frozen_image": all but the image encoder's own, so the
-        readout and the action head too; see ``EvlaConfig.train_stage``)."""
+        branch, the fusion and the motion input where there is one; "joint_frozen_image": all
+        but the image encoder's own, so the readout and the action head too; see
+        ``EvlaConfig.train_stage``)."""
         encoder = self.model.encoder
         adapter = {id(p) for _, p in encoder.adapter_named_parameters()}
+        if self.model.motion is not None:  # new beside the image policy as well
+            adapter |= {id(p) for p in self.model.motion.parameters()}
         if stage == "events":
             return adapter
         readout = {id(p) for p in encoder.readout.parameters()} if encoder.readout is not None else set()
@@ -203,8 +232,10 @@ class EvlaPolicy(PreTrainedPolicy):
         return [p for p in self.parameters() if p.requires_grad]
 
     def reset(self) -> None:
-        """Empty the action queue (and the temporal ensemble); call at every episode start."""
+        """Empty the action queue (and the temporal ensemble, and the state history of the
+        motion input); call at every episode start."""
         self._action_queue: deque[Tensor] = deque([], maxlen=self.config.n_action_steps)
+        self._states: deque[Tensor] = deque([], maxlen=self.config.motion_steps + 1)
         coeff = self.config.temporal_ensemble_coeff
         self._ensembler = None if coeff is None else ACTTemporalEnsembler(coeff, self.config.chunk_size)
 
@@ -224,19 +255,46 @@ class EvlaPolicy(PreTrainedPolicy):
         if self.training:
             self.eval()
 
+    @property
+    def reads_state_every_step(self) -> bool:
+        """Whether ``select_action`` needs the state at every step, also between chunks (the
+        motion input's history); the images only when a chunk is predicted."""
+        return bool(self.config.motion_steps)
+
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """(B, chunk_size, 6) normalised actions for a pre-processed batch (eval mode)."""
+        """(B, chunk_size, 6) normalised actions for a pre-processed batch (eval mode; with the
+        motion input, its state is the pair (B, 2, 6) [t - k, t])."""
         self._ensure_eval()
+        batch = current_frames(batch, self.config)
         check_batch(batch, self.config, with_action=False)
         return self.model(batch)
+
+    def _with_state_history(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Motion input: record ``batch``'s state (B, 6) and give the batch the pair [t - k, t]
+        from the kept history (at an episode's first steps the oldest kept state, its first:
+        LeRobot's padding). A batch without the state (a queued step of a caller that passes
+        nothing) records nothing."""
+        state = batch.get(STATE_KEY)
+        if not isinstance(state, Tensor):
+            return batch
+        if state.ndim == 3:  # the history already given (LeRobot's dataset with delta indices)
+            return batch
+        self._states.append(state)
+        batch = dict(batch)
+        batch[STATE_KEY] = torch.stack([self._states[0], self._states[-1]], dim=1)
+        return batch
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """(B, 6): the next action; a new chunk is predicted only when the queue is empty
         (synchronous chunks), and its first ``n_action_steps`` actions are queued. With
-        ``temporal_ensemble_coeff`` set, a chunk every call and the ensembled action (ACT)."""
+        ``temporal_ensemble_coeff`` set, a chunk every call and the ensembled action (ACT).
+        With ``motion_steps``, every call's state (B, 6) joins the history the motion input
+        reads (:attr:`reads_state_every_step`)."""
         self._ensure_eval()
+        if self.config.motion_steps:
+            batch = self._with_state_history(batch)
         if self._ensembler is not None:
             return self._ensembler.update(self.predict_action_chunk(batch))
         if len(self._action_queue) == 0:
@@ -266,6 +324,7 @@ class EvlaPolicy(PreTrainedPolicy):
         """L1 loss of the predicted chunk against ``batch["action"]`` (normalised units), plus
         ``lit_fusion_penalty`` times the fusion's relative event energy in the samples whose APS
         frame is kept."""
+        batch = current_frames(batch, self.config)
         size = check_batch(batch, self.config, with_action=True)
         info: dict[str, float] = {}
         if self.training and self.config.augment:
