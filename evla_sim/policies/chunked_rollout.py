@@ -84,8 +84,10 @@ class ChunkedRolloutPolicy:
         return self.policy.queued_actions == 0
 
     def replan(self) -> None:
-        """Drop the queued actions: the next call predicts a new chunk."""
-        self.policy.reset()
+        """Drop the queued actions: the next call predicts a new chunk (the policy's
+        ``drop_queued_actions`` where it has one, which keeps what else it remembers of the
+        episode, such as the motion input's state history; else its ``reset``)."""
+        getattr(self.policy, "drop_queued_actions", self.policy.reset)()
 
     @property
     def fusion(self) -> str:

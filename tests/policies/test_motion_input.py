@@ -156,3 +156,15 @@ def test_a_batch_without_the_state_pair_is_named():
     policy = make(EvlaConfig(**TINY, motion_steps=K))
     with pytest.raises(ValueError, match=r"observation\.state.*\(B, 2, 6\)"):
         policy.predict_action_chunk({**images(), STATE_KEY: torch.zeros(B, 6)})
+
+
+def test_replanning_keeps_the_state_history():
+    config = EvlaConfig(**TINY, motion_steps=K)
+    policy = make(config)
+    pre, post = make_evla_pre_post_processors(config)
+    rollout = EvlaRolloutPolicy(policy, pre, post, None)
+    obs = {"image": np.zeros((48, 64, 3), np.uint8), "state": np.zeros(6, np.float32)}
+    rollout(obs)
+    rollout(obs)
+    rollout.replan()
+    assert rollout.queued_actions == 0 and len(policy._states) == 2

@@ -239,6 +239,11 @@ class EvlaPolicy(PreTrainedPolicy):
         coeff = self.config.temporal_ensemble_coeff
         self._ensembler = None if coeff is None else ACTTemporalEnsembler(coeff, self.config.chunk_size)
 
+    def drop_queued_actions(self) -> None:
+        """Empty the action queue only, so the next ``select_action`` predicts a chunk; the
+        episode's state history (motion input) and temporal ensemble stay."""
+        self._action_queue.clear()
+
     @property
     def queued_actions(self) -> int:
         """Actions left in the queue (0: the next ``select_action`` predicts a new chunk)."""
