@@ -66,7 +66,8 @@ from evla_sim.policies.evla.configuration_evla import (
     DARK_IMAGE_KEY,
     EvlaConfig,
 )
-from evla_sim.train.cache_rows import write_dataset_rows
+from evla_sim.train.cache_rows import write_action_rows, write_dataset_rows
+from evla_sim.train.cache_workers import write_episodes_in_pool
 from evla_sim.train.dark_frames import DarkEvents, DarkFrames, dark_frame_settings, dark_frame_source
 
 CACHE_FORMAT = 3
@@ -253,18 +254,37 @@ def pooled_stats(parts: list[tuple[int, dict[str, np.ndarray]]]) -> dict[str, li
     return {"mean": mean.astype(np.float32).tolist(), "std": np.sqrt(var).astype(np.float32).tolist()}
 
 
+MIN_FRAMES_PER_WORKER = 2000
+"""Below this many frames per worker the cache is built in-process: starting a worker (a fresh
+interpreter importing LeRobot) costs seconds, building 2,000 frames ~20-30 s on one core."""
+
+
+def cache_workers(workers: int | None, frames: int) -> int:
+    """The number of processes that build a cache of ``frames`` frames: ``workers`` when given
+    (a positive integer; ValueError naming it otherwise), else one per CPU core but at least
+    :data:`MIN_FRAMES_PER_WORKER` frames each."""
+    if workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be a positive integer or None; got {workers!r}")
+        return workers
+    return max(1, min(os.cpu_count() or 1, frames // MIN_FRAMES_PER_WORKER))
+
+
 def build_cache(
     datasets: str | Path | list[str | Path],
     config: EvlaConfig,
     cache_root: str | Path,
     progress: bool = True,
     recordings: list[dict] | None = None,
+    workers: int | None = None,
 ) -> TrainingCache:
     """The cache of ``datasets`` (one dataset folder or a list, concatenated in order) for
     ``config`` under ``cache_root``: reused if one with the same hash is there, else built
     (decoded once; see the module docstring). ``recordings``: what :func:`read_recording`
     returned for each dataset, when the caller has already checked them (they are then not
-    checked again); None: checked here.
+    checked again); None: checked here. ``workers``: processes that build the episodes
+    (:mod:`evla_sim.train.cache_workers`; the arrays are the same bit for bit for any number);
+    None: :func:`cache_workers`'s choice, one per core for a large cache.
 
     Raises:
         DatasetError: a dataset folder or one of its needed features is missing, a dataset is
@@ -315,25 +335,30 @@ def build_cache(
         pad_all = np.empty((n_total, chunk), bool)
         episode_all = np.empty(n_total, np.int64)
         bar = tqdm(total=n_total, desc="evla-train cache", unit="frame", disable=not progress, dynamic_ncols=True)
-        row0, episode0, per_dataset = 0, 0, []
+        n_workers = cache_workers(workers, n_total)
+        darks, dark_events_by_dataset, jobs, row0 = [], [], [], 0
         for position, (root, (ds, recording), table) in enumerate(zip(roots, opened, tables)):
             source = None if dark_all is None else dark_frame_source(root, recording)
-            dark = None if source is None else DarkFrames(dark_all, config, *source, position)
-            dark_events = None if dark_events_all is None else DarkEvents(dark_events_all, config, source[0], position)
-            write_dataset_rows(
-                ds,
-                recording,
-                table,
-                EventStore(root),
-                config,
-                images,
-                action_all,
-                pad_all,
-                row0,
-                bar,
-                dark,
-                dark_events,
+            darks.append(None if source is None else DarkFrames(dark_all, config, *source, position))
+            dark_events_by_dataset.append(
+                None if dark_events_all is None else DarkEvents(dark_events_all, config, source[0], position)
             )
+            if n_workers == 1:
+                write_dataset_rows(
+                    ds, recording, table, EventStore(root), config, images, action_all, pad_all, row0, bar,
+                    darks[-1], dark_events_by_dataset[-1],
+                )  # fmt: skip
+            else:
+                write_action_rows(table, config, action_all, pad_all, row0)
+                jobs += [(root, recording, position, int(e), row0) for e in np.unique(table["episode_index"])]
+            row0 += len(table["episode_index"])
+        if jobs:
+            for a in [*images.values(), *(d for d in (dark_all, dark_events_all) if d is not None)]:
+                a.flush()  # the headers, before the workers map the files
+            write_episodes_in_pool(tmp, config, keys, jobs, n_workers, bar, darks, dark_events_by_dataset)
+        row0, episode0, per_dataset = 0, 0, []
+        for position, (root, table) in enumerate(zip(roots, tables)):
+            dark, dark_events = darks[position], dark_events_by_dataset[position]
             n = len(table["episode_index"])
             state_all[row0 : row0 + n] = np.asarray(table[STATE_KEY], np.float32)
             episode_all[row0 : row0 + n] = np.asarray(table["episode_index"], np.int64) + episode0

@@ -40,46 +40,66 @@ def action_chunks(actions: np.ndarray, chunk: int) -> tuple[np.ndarray, np.ndarr
     return actions[np.minimum(idx, n - 1)], idx >= n
 
 
-def write_dataset_rows(
-    ds, recording, table, store, config, images, action_all, pad_all, row0, bar, dark=None, dark_events=None
-) -> None:
-    """Write one dataset's model inputs and action chunks into the cache arrays at rows
-    ``row0 + i`` (``i``: the row in the dataset's ``table``), rebuilding its event input from
-    its raw events (``store``) with its own colour filter; with ``dark`` (:class:`DarkFrames`),
-    each frame's dark twin, and with ``dark_events`` (:class:`DarkEvents`) its event frame's."""
+def write_episode_rows(
+    ds, recording, table, store, config, images, row0, episode, dark=None, dark_events=None, bar=None
+) -> int:
+    """Write episode ``episode`` of one dataset's ``table`` into the cache's image arrays at rows
+    ``row0 + i`` (``i``: the row in ``table``): its model inputs, its event input rebuilt from its
+    raw events (``store``) with its own colour filter, and with ``dark`` (:class:`DarkFrames`)
+    each frame's dark twin, with ``dark_events`` (:class:`DarkEvents`) its event frame's. Each
+    episode draws from its own generators, so episodes may be written in any order or process.
+    Returns the episode's frame count."""
     bayer = bool(recording["settings"]["bayer"])
     spec = config.event_frame_spec
     keys = list(config.image_keys)
+    rows = np.flatnonzero(table["episode_index"] == episode)
+    rows = rows[np.argsort(table["frame_index"][rows])]
+    aps = episode_frames(ds, int(episode), len(rows))
+    events = store.episode(int(episode)) if spec is not None else None
+    builder = None
+    dark_rng = None if dark is None else dark.episode_rng(int(episode))
+    events_rng = None if dark_events is None else dark_events.episode_rng(int(episode))
+    start_us = step_time_us(int(table["frame_index"][rows[0]]))
+    if spec is not None:
+        builder = EventFrameBuilder(spec, aps.shape[1], aps.shape[2], bayer)
+        builder.reset()
+    for j, row in enumerate(rows):
+        obs = {"image": aps[j], "state": table[STATE_KEY][row]}
+        if builder is not None:
+            a, b = (int(v) for v in table[EVENTS_INDEX_KEY][row])
+            builder.append(np.asarray(events[a:b]))
+            t_us = step_time_us(int(table["frame_index"][row]))
+            if OVERLAY_KEY in keys:
+                obs["overlay"] = builder.overlay(aps[j], t_us)
+            if EVENT_FRAME_KEY in keys:
+                obs["event_frame"] = builder.frame(t_us)
+        frames = observation_to_model_frames(obs, config)
+        for k in keys:
+            images[k][row0 + row] = channels_first(frames[k])
+        if dark is not None:
+            dark.write(row0 + row, obs, int(episode), dark_rng)
+        if dark_events is not None:  # the lux of the dark frame just written (None: no camera)
+            source = None if dark.camera is None else dark.source_lux(int(episode))
+            dark_events.write(row0 + row, obs, builder, t_us, start_us, source, dark.last_lux, events_rng)
+        if bar is not None:
+            bar.update(1)
+    return len(rows)
+
+
+def write_action_rows(table, config, action_all, pad_all, row0) -> None:
+    """Write one dataset's action chunks and pad masks at rows ``row0 + i``."""
     for episode in np.unique(table["episode_index"]):
         rows = np.flatnonzero(table["episode_index"] == episode)
         rows = rows[np.argsort(table["frame_index"][rows])]
-        aps = episode_frames(ds, int(episode), len(rows))
-        events = store.episode(int(episode)) if spec is not None else None
-        builder = None
-        dark_rng = None if dark is None else dark.episode_rng(int(episode))
-        events_rng = None if dark_events is None else dark_events.episode_rng(int(episode))
-        start_us = step_time_us(int(table["frame_index"][rows[0]]))
-        if spec is not None:
-            builder = EventFrameBuilder(spec, aps.shape[1], aps.shape[2], bayer)
-            builder.reset()
-        for j, row in enumerate(rows):
-            obs = {"image": aps[j], "state": table[STATE_KEY][row]}
-            if builder is not None:
-                a, b = (int(v) for v in table[EVENTS_INDEX_KEY][row])
-                builder.append(np.asarray(events[a:b]))
-                t_us = step_time_us(int(table["frame_index"][row]))
-                if OVERLAY_KEY in keys:
-                    obs["overlay"] = builder.overlay(aps[j], t_us)
-                if EVENT_FRAME_KEY in keys:
-                    obs["event_frame"] = builder.frame(t_us)
-            frames = observation_to_model_frames(obs, config)
-            for k in keys:
-                images[k][row0 + row] = channels_first(frames[k])
-            if dark is not None:
-                dark.write(row0 + row, obs, int(episode), dark_rng)
-            if dark_events is not None:  # the lux of the dark frame just written (None: no camera)
-                source = None if dark.camera is None else dark.source_lux(int(episode))
-                dark_events.write(row0 + row, obs, builder, t_us, start_us, source, dark.last_lux, events_rng)
-            bar.update(1)
         chunks, pads = action_chunks(np.asarray(table[ACTION_KEY][rows], np.float32), config.chunk_size)
         action_all[row0 + rows], pad_all[row0 + rows] = chunks, pads
+
+
+def write_dataset_rows(
+    ds, recording, table, store, config, images, action_all, pad_all, row0, bar, dark=None, dark_events=None
+) -> None:
+    """Write one dataset's rows in this process: every episode's (:func:`write_episode_rows`)
+    in order, and the action chunks (:func:`write_action_rows`)."""
+    for episode in np.unique(table["episode_index"]):
+        write_episode_rows(ds, recording, table, store, config, images, row0, int(episode), dark, dark_events, bar)
+    write_action_rows(table, config, action_all, pad_all, row0)

@@ -82,6 +82,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=("cpu", "cuda"), default=None, help="default: cpu")
     p.add_argument("--threads", type=_positive_int, default=None, help="torch threads (default: all cores)")
     p.add_argument("--cache-dir", type=Path, default=None, help="default: OUT/cache")
+    p.add_argument(
+        "--cache-workers",
+        type=_positive_int,
+        default=None,
+        help="processes that build a new cache (the same cache for any number; default: one per core, "
+        "in-process below 2,000 frames per core)",
+    )
     p.add_argument("--config-json", type=Path, default=None, help="a JSON object of EvlaConfig fields to override")
     p.add_argument(
         "--lr-schedule",
@@ -208,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
             args.cache_dir or args.out / "cache",
             progress=not args.no_progress,
             recordings=recordings,  # checked above: the file checks read every episode's metadata
+            workers=args.cache_workers,
         )
     except DatasetError as err:
         raise UsageError(f"--dataset: {err}") from None
