@@ -18,7 +18,7 @@ Policies: ``image_only_<suffix>``, ``adapter_<suffix>_events``, ``adapter_<suffi
 4000 steps from random weights, as image only: what the events carry without the APS frame).
 ``--image-init`` starts the Event stage from an exported image-only policy instead of the chain's
 own (e.g. the study's committed one), ``--adapter-config`` adds config fields to both adapter
-stages (the one change a probe tests).
+stages (the one change a probe tests), ``--adapter-steps`` sets their length (default 1500).
 """
 
 from __future__ import annotations
@@ -37,9 +37,12 @@ RECIPES = EXP / "policies"
 ENTRY_POINT = "evla_sim.policies.evla.rollout_policy:make_evla_policy"
 
 
-def stages(suffix: str, image_init: str | None = None, adapter_config: dict | None = None) -> list[dict]:
+def stages(
+    suffix: str, image_init: str | None = None, adapter_config: dict | None = None, adapter_steps: int = STAGE_STEPS
+) -> list[dict]:
     """The chain's stages: name, fusion, steps, config, the stage it starts from (a stage name,
-    or ``image_init``, an exported policy's folder, for the Event stage)."""
+    or ``image_init``, an exported policy's folder, for the Event stage); each adapter stage
+    trains ``adapter_steps`` steps."""
     image, events, joint = f"image_only_{suffix}", f"adapter_{suffix}_events", f"adapter_{suffix}"
     extra = adapter_config or {}
     return [
@@ -47,14 +50,14 @@ def stages(suffix: str, image_init: str | None = None, adapter_config: dict | No
         {
             "name": events,
             "fusion": "adapter",
-            "steps": STAGE_STEPS,
+            "steps": adapter_steps,
             "config": {**REPLAN, **CNN, **EVENT_STAGE, **extra},
             "init": image_init or image,
         },
         {
             "name": joint,
             "fusion": "adapter",
-            "steps": STAGE_STEPS,
+            "steps": adapter_steps,
             "config": {**REPLAN, **CNN, **JOINT_STAGE, **extra},
             "init": events,
         },
@@ -123,8 +126,13 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=None, help="torch threads per training")
     p.add_argument("--image-init", default=None, help="an exported image-only policy the Event stage starts from")
     p.add_argument("--adapter-config", type=json.loads, default=None, help="JSON config fields for the adapter stages")
+    p.add_argument(
+        "--adapter-steps", type=int, default=STAGE_STEPS, help=f"steps per adapter stage (default {STAGE_STEPS})"
+    )
     args = p.parse_args()
-    chain = stages(args.suffix, args.image_init, args.adapter_config)
+    if args.adapter_steps < 1:
+        p.error(f"--adapter-steps must be a positive integer; got {args.adapter_steps}")
+    chain = stages(args.suffix, args.image_init, args.adapter_config, args.adapter_steps)
     chain = chain[:1] if args.only == "image" else chain[1:] if args.only == "adapter" else chain
     if args.only == "events":
         chain = [events_only(args.suffix)]
