@@ -17,9 +17,9 @@ TINY = {
 }  # fmt: skip
 
 
-def record_demo(root: Path, repo_id: str) -> Path:
-    """Record the one demonstration into ``root``; returns ``root``."""
-    slots = paper_mix([TASK], lux=(LUX,), episodes_per_lux=1, recovery_episodes=0)
+def record_demo(root: Path, repo_id: str, episodes: int = 1) -> Path:
+    """Record the demonstration (or ``episodes`` of them) into ``root``; returns ``root``."""
+    slots = paper_mix([TASK], lux=(LUX,), episodes_per_lux=episodes, recovery_episodes=0)
     Recorder(root, RecordingSettings(width=86, height=64), repo_id=repo_id).record(slots, progress=False)
     return root
 

@@ -10,9 +10,8 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("lerobot")
 
-from evla_sim.data import Recorder, RecordingSettings, paper_mix
 from evla_sim.train.cache import MIN_FRAMES_PER_WORKER, build_cache, cache_workers
-from tests.train.dark_dataset import TASK, adapter
+from tests.train.dark_dataset import adapter, record_demo
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -21,10 +20,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 def dataset(tmp_path_factory):
     """Two Pick-Place demonstrations at 200 lux, 86x64 Bayer frames."""
     torch.set_num_threads(1)
-    root = tmp_path_factory.mktemp("cache_workers") / "demos"
-    slots = paper_mix([TASK], lux=(200.0,), episodes_per_lux=2, recovery_episodes=0)
-    Recorder(root, RecordingSettings(width=86, height=64), repo_id="evla-sim/test").record(slots, progress=False)
-    return root
+    return record_demo(tmp_path_factory.mktemp("cache_workers") / "demos", "evla-sim/test", episodes=2)
 
 
 def manifest_without_time(cache) -> dict:
