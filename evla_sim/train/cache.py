@@ -67,7 +67,7 @@ from evla_sim.policies.evla.configuration_evla import (
     EvlaConfig,
 )
 from evla_sim.train.cache_rows import write_action_rows, write_dataset_rows
-from evla_sim.train.cache_workers import write_episodes_in_pool
+from evla_sim.train.cache_workers import cache_workers, write_episodes_in_pool
 from evla_sim.train.dark_frames import DarkEvents, DarkFrames, dark_frame_settings, dark_frame_source
 
 CACHE_FORMAT = 3
@@ -254,22 +254,6 @@ def pooled_stats(parts: list[tuple[int, dict[str, np.ndarray]]]) -> dict[str, li
     return {"mean": mean.astype(np.float32).tolist(), "std": np.sqrt(var).astype(np.float32).tolist()}
 
 
-MIN_FRAMES_PER_WORKER = 2000
-"""Below this many frames per worker the cache is built in-process: starting a worker (a fresh
-interpreter importing LeRobot) costs seconds, building 2,000 frames ~20-30 s on one core."""
-
-
-def cache_workers(workers: int | None, frames: int) -> int:
-    """The number of processes that build a cache of ``frames`` frames: ``workers`` when given
-    (a positive integer; ValueError naming it otherwise), else one per CPU core but at least
-    :data:`MIN_FRAMES_PER_WORKER` frames each."""
-    if workers is not None:
-        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"workers must be a positive integer or None; got {workers!r}")
-        return workers
-    return max(1, min(os.cpu_count() or 1, frames // MIN_FRAMES_PER_WORKER))
-
-
 def build_cache(
     datasets: str | Path | list[str | Path],
     config: EvlaConfig,
@@ -284,7 +268,7 @@ def build_cache(
     returned for each dataset, when the caller has already checked them (they are then not
     checked again); None: checked here. ``workers``: processes that build the episodes
     (:mod:`evla_sim.train.cache_workers`; the arrays are the same bit for bit for any number);
-    None: :func:`cache_workers`'s choice, one per core for a large cache.
+    None: :func:`~evla_sim.train.cache_workers.cache_workers`'s choice, one per core for a large cache.
 
     Raises:
         DatasetError: a dataset folder or one of its needed features is missing, a dataset is

@@ -12,6 +12,7 @@ ran torch's or OpenMP's threads), each with one torch thread.
 from __future__ import annotations
 
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -22,6 +23,22 @@ from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, STATE_KEY
 from evla_sim.features import DARK_EVENTS_KEY, DARK_IMAGE_KEY
 from evla_sim.train.cache_rows import write_episode_rows
 from evla_sim.train.dark_frames import DarkEvents, DarkFrames, dark_frame_source
+
+MIN_FRAMES_PER_WORKER = 2000
+"""Below this many frames per worker the cache is built in-process: starting a worker (a fresh
+interpreter importing LeRobot) costs seconds, building 2,000 frames ~20-30 s on one core."""
+
+
+def cache_workers(workers: int | None, frames: int) -> int:
+    """The number of processes that build a cache of ``frames`` frames: ``workers`` when given
+    (a positive integer; ValueError naming it otherwise), else one per CPU core but at least
+    :data:`MIN_FRAMES_PER_WORKER` frames each."""
+    if workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be a positive integer or None; got {workers!r}")
+        return workers
+    return max(1, min(os.cpu_count() or 1, frames // MIN_FRAMES_PER_WORKER))
+
 
 _WORKER: dict = {}
 """The worker process's state: the config, the arrays, and each dataset once opened."""

@@ -10,7 +10,8 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("lerobot")
 
-from evla_sim.train.cache import MIN_FRAMES_PER_WORKER, build_cache, cache_workers
+from evla_sim.train.cache import build_cache
+from evla_sim.train.cache_workers import MIN_FRAMES_PER_WORKER, cache_workers
 from tests.train.dark_dataset import adapter, record_demo
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
