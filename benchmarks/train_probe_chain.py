@@ -15,7 +15,9 @@ exists is skipped, so a killed chain resumes where it stopped.
 
 Policies: ``image_only_<suffix>``, ``adapter_<suffix>_events``, ``adapter_<suffix>``; with
 ``--only events`` instead ``events_only_<suffix>`` (the event frame alone through the same CNN,
-4000 steps from random weights, as image only: what the events carry without the APS frame).
+4000 steps from random weights, as image only: what the events carry without the APS frame);
+with ``--only overlay`` ``overlay_<suffix>``, the study's overlay with the fields
+``--overlay-config`` adds.
 ``--image-init`` starts the Event stage from an exported image-only policy instead of the chain's
 own (e.g. the study's committed one), ``--adapter-config`` adds config fields to both adapter
 stages (the one change a probe tests), ``--adapter-steps`` sets their length (default 1500).
@@ -75,6 +77,18 @@ def events_only(suffix: str) -> dict:
     }
 
 
+def overlay(suffix: str, config: dict | None = None) -> dict:
+    """The study's overlay (the ViT, 20 of 40 actions executed, 4000 steps from random weights)
+    with the fields ``config`` adds."""
+    return {
+        "name": f"overlay_{suffix}",
+        "fusion": "overlay",
+        "steps": 4000,
+        "config": {**REPLAN, **(config or {})},
+        "init": None,
+    }
+
+
 def train(stage: dict, datasets: list[str], threads: int | None) -> None:
     export = RECIPES / "checkpoints" / stage["name"]
     if (export / "training.json").exists():
@@ -119,13 +133,14 @@ def main() -> None:
     p.add_argument("--dataset", nargs="+", required=True, help="evla-record dataset folders")
     p.add_argument(
         "--only",
-        choices=("image", "adapter", "events"),
+        choices=("image", "adapter", "events", "overlay"),
         default=None,
-        help="image only, the adapter stages, or the events-only diagnostic",
+        help="image only, the adapter stages, the events-only diagnostic or the overlay",
     )
     p.add_argument("--threads", type=int, default=None, help="torch threads per training")
     p.add_argument("--image-init", default=None, help="an exported image-only policy the Event stage starts from")
     p.add_argument("--adapter-config", type=json.loads, default=None, help="JSON config fields for the adapter stages")
+    p.add_argument("--overlay-config", type=json.loads, default=None, help="JSON config fields for the overlay")
     p.add_argument(
         "--adapter-steps", type=int, default=STAGE_STEPS, help=f"steps per adapter stage (default {STAGE_STEPS})"
     )
@@ -136,6 +151,8 @@ def main() -> None:
     chain = chain[:1] if args.only == "image" else chain[1:] if args.only == "adapter" else chain
     if args.only == "events":
         chain = [events_only(args.suffix)]
+    if args.only == "overlay":
+        chain = [overlay(args.suffix, args.overlay_config)]
     RECIPES.mkdir(parents=True, exist_ok=True)
     for stage in chain:
         train(stage, args.dataset, args.threads)
