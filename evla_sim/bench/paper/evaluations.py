@@ -251,22 +251,23 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
             },
         ),
     ),
-    # Tab. 4 retrained one adapter per window; here the 2000-event adapter reads each window.
+    # Tab. 4 as the paper ran it: one adapter trained per event window, each reading its own (the
+    # ``windows`` preset instead changes the window a single policy reads). The 2000-event row is
+    # ``adapter``, already scored at these levels by ``lowlight``.
     EvaluationPlan(
         "windows",
-        WINDOWS,
-        ("adapter",),
-        variants=("2000 events", "500 events", "4000 events", "20 ms window"),
+        LOWLIGHT,
+        ("adapter_window500", "adapter_window4000", "adapter_window20ms"),
         paper=PaperTable(
-            "Tab. 4: event windows (the paper retrained one adapter per window; the sim scores the "
-            "2000-event adapter under each)",
+            "Tab. 4: event windows (one adapter trained per window)",
             _TAB1_LUX,
             {
-                "adapter / 2000 events": ("2000 events", _ADAPTER_TAB1),
-                "adapter / 500 events": ("500 events", (100, 100, 60, 50, 50, 45)),
-                "adapter / 4000 events": ("4000 events", (100, 100, 85, 85, 75, 70)),
-                "adapter / 20 ms window": ("20 ms", (100, 85, 85, 80, 75, 70)),
+                "adapter": ("2000 events", _ADAPTER_TAB1),
+                "adapter_window500": ("500 events", (100, 100, 60, 50, 50, 45)),
+                "adapter_window4000": ("4000 events", (100, 100, 85, 85, 75, 70)),
+                "adapter_window20ms": ("20 ms", (100, 85, 85, 80, 75, 70)),
             },
+            rows_from={"adapter": "lowlight"},
         ),
     ),
     # Not a paper table: do Tab. 1's conclusions (the adapter against image only at 40 and 20

@@ -160,16 +160,34 @@ JOINT_STAGE = {"optimizer_lr": 1e-4}
 """The adapter's progressive schedule (the paper's Action -> Event -> Joint, its Tab. 5): the
 image-only policy of the same data is the Action stage; the Event stage starts from it and
 trains only the event branch and the fusion (learning rate 5e-4 as the paper's); the Joint
-stage then fine-tunes everything (1e-4). 1500 steps each here (the paper: 10k each)."""
-STAGE_STEPS = 1500
+stage then fine-tunes everything (1e-4)."""
+STAGE_STEPS = 4500
+"""Steps of each adapter stage (the paper: 10k each). On the mix, the gated adapter
+(:data:`ADAPTER_GATE`) succeeded at 20 lux in 6 of 20 episodes after 1500 steps a stage, in 11 of
+20 after 4500 and in 11 of 20 after 6000 (``benchmarks/results/competence``, "Longer adapter stages")."""
+ADAPTER_GATE = {"dark_events": True, "cnn_fuse": "mlp", "lit_fusion_penalty": 1.0}
+"""How every adapter learns to use events where the frame is dark, and only there: a dropped
+sample's event frame is the DVS's at the dark frame's lux too (``dark_events``), each stage's
+fusion is the paper's MLP on the concatenated features (``cnn_fuse``), which sees the image
+features and so can gate on them, and a penalty on the fusion's event term in lit samples
+(``lit_fusion_penalty``) asks it to. With 4500 steps a stage, on the mix: 39 of 40 episodes at
+75 lux (the earlier ungated adapter 12 of 20), 31 of 40 at 25 lux and 24 of 40 at 20 lux (9 of
+20) (``benchmarks/results/competence``)."""
+
 _MIX_TEXT = "308 scripted-expert Pick-Place demonstrations at 200, 100, 75 and 40 lux (the paper's mix)"
 _BRIGHT = (BRIGHT_SETTLED, BRIGHT_DAGGER)
 _SETTLED_TEXT = "92 settled-Markovian-expert Pick-Place demonstrations at 200 lux"
 _BRIGHT_TEXT = f"{_SETTLED_TEXT} and 40 DAgger episodes at 200 lux (the paper's Tab. 2 models)"
 
 
-def _adapter_stages(name: str, datasets: tuple[str, ...], image_only: str, text: str) -> tuple[PolicyPlan, ...]:
-    """The Event stage ``<name>_events`` from ``image_only``, then the Joint stage ``name``."""
+def _adapter_stages(
+    name: str, datasets: tuple[str, ...], image_only: str, text: str, event_frame: dict | None = None
+) -> tuple[PolicyPlan, ...]:
+    """The Event stage ``<name>_events`` from ``image_only``, then the Joint stage ``name``: the
+    study's one adapter recipe, reading ``event_frame`` (``EventFrameSpec`` fields; None: the
+    paper's count of the newest 2000 events)."""
+    frame = {} if event_frame is None else {"event_frame": event_frame}
+    recipe = {**REPLAN, **CNN, **ADAPTER_GATE, **frame}
     return (
         PolicyPlan(
             f"{name}_events",
@@ -177,7 +195,7 @@ def _adapter_stages(name: str, datasets: tuple[str, ...], image_only: str, text:
             "adapter",
             f"E-VLA event adapter after its Event stage (event branch and fusion trained from {image_only}), "
             f"trained on {text}",
-            {**REPLAN, **CNN, **EVENT_STAGE},
+            {**recipe, **EVENT_STAGE},
             steps=STAGE_STEPS,
             init_from=image_only,
         ),
@@ -186,11 +204,29 @@ def _adapter_stages(name: str, datasets: tuple[str, ...], image_only: str, text:
             datasets,
             "adapter",
             f"E-VLA hierarchical event adapter (progressive schedule from {image_only}), trained on {text}",
-            {**REPLAN, **CNN, **JOINT_STAGE},
+            {**recipe, **JOINT_STAGE},
             steps=STAGE_STEPS,
             init_from=f"{name}_events",
         ),
     )
+
+
+REPRESENTATIONS = (
+    ("polarity_sum", {"representation": "polarity_sum", "demosaic": True}, "polarity-sum accumulation"),
+    ("time_surface", {"representation": "time_surface", "demosaic": False}, "time-surface"),
+    ("voxel_grid", {"representation": "voxel_grid", "demosaic": False}, "3-bin voxel-grid"),
+)
+"""Tab. S4's event representations beside the count frame ``adapter`` reads, as (name, event
+frame, label): one adapter each (``adapter_<name>``), on the same data and by the same recipe.
+The RGGB demosaic applies to the accumulation frames only."""
+WINDOWS = (
+    ("window500", {"window": "recent_count", "window_size": 500}, "newest-500-event count"),
+    ("window4000", {"window": "recent_count", "window_size": 4000}, "newest-4000-event count"),
+    ("window20ms", {"window": "fixed_duration", "window_size": 20_000}, "20-ms count"),
+)
+"""Tab. 4's event windows beside the newest 2000 events ``adapter`` reads, as (name, event frame,
+label): one adapter each (``adapter_<name>``), on the same data and by the same recipe, as the
+paper retrained one per window."""
 
 
 POLICIES: tuple[PolicyPlan, ...] = (
@@ -233,19 +269,11 @@ POLICIES: tuple[PolicyPlan, ...] = (
     PolicyPlan("overlay_200lux", _BRIGHT, "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", REPLAN),
     *_adapter_stages("adapter_200lux", _BRIGHT, "image_only_200lux", _BRIGHT_TEXT),
 ) + tuple(
-    # Tab. S4: one adapter per event representation (``adapter`` reads the paper's count frame),
-    # each on the same data and schedule. The RGGB demosaic applies to the accumulation frames only.
-    PolicyPlan(
-        f"adapter_{name}",
-        _MIXED,
-        "adapter",
-        f"E-VLA event adapter reading the {text} event frame (paper Tab. S4), trained on {_MIX_TEXT}",
-        {**REPLAN, "event_frame": {"representation": name, "demosaic": name == "polarity_sum"}},
-    )
-    for name, text in (
-        ("polarity_sum", "polarity-sum accumulation"),
-        ("time_surface", "time-surface"),
-        ("voxel_grid", "3-bin voxel-grid"),
+    plan
+    for table, variants in (("Tab. S4", REPRESENTATIONS), ("Tab. 4", WINDOWS))
+    for name, frame, label in variants
+    for plan in _adapter_stages(
+        f"adapter_{name}", _MIXED, "image_only", f"{_MIX_TEXT}, reading the {label} event frame ({table})", frame
     )
 )
 
