@@ -238,6 +238,31 @@ def test_the_paper_study_names_known_presets_variants_and_policies(tmp_path):
         assert all(study.PAPER_STUDY.dataset(d) for d in plan.datasets)
 
 
+def test_every_study_adapter_is_made_by_the_one_recipe_and_reads_its_own_event_frame():
+    """Each adapter of the plan builds a valid config and trains by the same progressive schedule
+    with the gated fusion (Event stage from an image-only policy, then the Joint stage from it);
+    the Tab. 4 and Tab. S4 ones differ from ``adapter`` only in the event frame they read."""
+    from evla_sim.bench.paper import study
+    from evla_sim.events import EventFrameSpec
+    from evla_sim.policies.evla import EvlaConfig
+
+    plans = study.PAPER_STUDY
+    joints = [p for p in study.POLICIES if p.fusion == "adapter" and not p.name.endswith("_events")]
+    assert len(joints) == 4 + len(study.REPRESENTATIONS) + len(study.WINDOWS)
+    for joint in joints:
+        events = plans.policy(joint.init_from)
+        assert events.name == f"{joint.name}_events" and plans.policy(events.init_from).fusion == "image"
+        for plan in (events, joint):
+            EvlaConfig(fusion=plan.fusion, **plan.config)  # raises on a bad field
+            assert plan.steps == study.STAGE_STEPS and study.ADAPTER_GATE.items() <= plan.config.items()
+    base = plans.policy("adapter").config
+    for name, frame, _ in study.WINDOWS + study.REPRESENTATIONS:
+        config = plans.policy(f"adapter_{name}").config
+        assert {k: v for k, v in config.items() if k != "event_frame"} == base
+        read = EventFrameSpec.from_dict(EvlaConfig(fusion="adapter", **config).event_frame)
+        assert all(getattr(read, key) == value for key, value in frame.items())
+
+
 def test_below_half_interpolates_between_the_bracketing_levels():
     assert paper_comparison.below_half({75: 100, 40: 80, 35: 70, 30: 35, 25: 0})["between"] == [35, 30]
     assert np.isclose(paper_comparison.below_half({75: 100, 40: 80, 35: 70, 30: 30})["level"], 32.5)

@@ -1,5 +1,5 @@
 """The paper study as data: the datasets to record, the policies to train on them and the
-sweeps that score them (the sim's versions of Tab. 1, Tab. 2, Tab. 4, Tab. S1 and Tab. S4 of "E-VLA:
+sweeps that score them (the sim's versions of Tab. 1-4, Tab. S1, Tab. S4 and Tab. S5 of "E-VLA:
 Event-Augmented Vision-Language-Action Model for Dark and Blurred Scenes").
 
 The sweeps and the paper's numbers they are compared with are defined together in
