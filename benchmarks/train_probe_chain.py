@@ -1,7 +1,9 @@
 """Train a probe of the study's image-only policy and adapter on other data: image only (4000
-steps), then the adapter's Event and Joint stages from it (1500 steps each), with exactly the
-study's configs (``evla_sim.bench.paper.study``: the CNN with the 4-px shift, 20 of 40 actions
-executed, the progressive schedule). Each stage exports to ``runs/exp/policies/checkpoints/``
+steps), then the adapter's Event and Joint stages from it (1500 steps each), with the study's
+configs (``evla_sim.bench.paper.study``: the CNN with the 4-px shift, 20 of 40 actions executed,
+the progressive schedule) but its earlier adapter recipe, which the probes below were made with;
+``--adapter-steps 4500`` and ``--adapter-config`` with the fields of ``study.ADAPTER_GATE`` give
+the study's current one. Each stage exports to ``runs/exp/policies/checkpoints/``
 and writes its recipe to ``runs/exp/policies/`` (score it with
 ``EVLA_POLICY_PATH=runs/exp/policies evla-bench run --policy NAME ...``). A stage whose export
 exists is skipped, so a killed chain resumes where it stopped.
@@ -31,16 +33,22 @@ import subprocess
 import sys
 from pathlib import Path
 
-from evla_sim.bench.paper.study import CNN, EVENT_STAGE, JOINT_STAGE, REPLAN, STAGE_STEPS
+from evla_sim.bench.paper.study import CNN, EVENT_STAGE, JOINT_STAGE, REPLAN
 
 ROOT = Path(__file__).resolve().parent.parent
 EXP = ROOT / "runs" / "exp"
 RECIPES = EXP / "policies"
 ENTRY_POINT = "evla_sim.policies.evla.rollout_policy:make_evla_policy"
+PROBE_STAGE_STEPS = 1500
+"""The adapter stages' default length: the study's earlier 1500 steps, which the probes'
+documented commands assume (the study now trains 4500, ``study.STAGE_STEPS``)."""
 
 
 def stages(
-    suffix: str, image_init: str | None = None, adapter_config: dict | None = None, adapter_steps: int = STAGE_STEPS
+    suffix: str,
+    image_init: str | None = None,
+    adapter_config: dict | None = None,
+    adapter_steps: int = PROBE_STAGE_STEPS,
 ) -> list[dict]:
     """The chain's stages: name, fusion, steps, config, the stage it starts from (a stage name,
     or ``image_init``, an exported policy's folder, for the Event stage); each adapter stage
@@ -142,7 +150,10 @@ def main() -> None:
     p.add_argument("--adapter-config", type=json.loads, default=None, help="JSON config fields for the adapter stages")
     p.add_argument("--overlay-config", type=json.loads, default=None, help="JSON config fields for the overlay")
     p.add_argument(
-        "--adapter-steps", type=int, default=STAGE_STEPS, help=f"steps per adapter stage (default {STAGE_STEPS})"
+        "--adapter-steps",
+        type=int,
+        default=PROBE_STAGE_STEPS,
+        help=f"steps per adapter stage (default {PROBE_STAGE_STEPS})",
     )
     args = p.parse_args()
     if args.adapter_steps < 1:
