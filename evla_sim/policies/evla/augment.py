@@ -7,14 +7,13 @@ directional motion blur of random odd length in ``augment_blur_px`` (3-15 px), a
 blur proxy. Built on kornia's functional ops (``kornia.enhance.adjust_gamma``,
 ``kornia.filters.get_motion_kernel2d`` and ``kornia.filters.filter2d``; kornia.readthedocs.io)
 rather than ``kornia.augmentation``, so that every random draw comes from the caller's
-``torch.Generator`` and none from the global RNG.
+``torch.Generator`` and none from the global RNG. kornia is imported when a batch is augmented,
+so that a policy trained without the augmentation never needs it.
 """
 
 from __future__ import annotations
 
 import torch
-from kornia.enhance import adjust_gamma
-from kornia.filters import filter2d, get_motion_kernel2d
 
 
 def _uniform(n: int, low: float, high: float, generator: torch.Generator) -> torch.Tensor:
@@ -30,6 +29,9 @@ def augment_images(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Augment a (B, 3, H, W) float batch in [0, 1]; returns (augmented batch, (B,) bool mask of
     the augmented samples). Random draws are made on the CPU from ``generator``."""
+    from kornia.enhance import adjust_gamma
+    from kornia.filters import filter2d, get_motion_kernel2d
+
     b = images.shape[0]
     chosen = torch.rand(b, generator=generator) < prob
     idx = torch.nonzero(chosen).flatten()
