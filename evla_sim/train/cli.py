@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 from evla_sim.policies.inputs import FUSIONS
 from evla_sim.train.lr_schedule import LR_SCHEDULES
+from evla_sim.train.precision import PRECISIONS
 
 if TYPE_CHECKING:  # torch and LeRobot load in seconds: only once the arguments are known good
     from evla_sim.policies.evla.configuration_evla import EvlaConfig
@@ -96,6 +97,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="learning rate over the run: warm-up then cosine decay to 10 %%, or constant (default: cosine; "
         "on --resume, the run's)",
+    )
+    p.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default=None,
+        help="the forward's precision: float32, or bfloat16 autocast (faster only on CPUs with bfloat16 "
+        "instructions, e.g. AVX-512 BF16, and on GPUs; default: float32; on --resume, the run's)",
     )
     p.add_argument(
         "--export",
@@ -231,6 +239,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             lr_schedule=args.lr_schedule,
             init_from=args.init_from,
+            precision=args.precision,
         )
     except ValueError as err:  # train()'s own checks: the run's schedule, the cache's inputs, the warm start
         raise UsageError(str(err)) from None
@@ -240,7 +249,7 @@ def run(args: argparse.Namespace) -> int:
     if args.export is not None:
         from evla_sim.train.export import export_policy, training_summary
 
-        summary = training_summary(args.out, cache, result.batch_size, result.lr_schedule)
+        summary = training_summary(args.out, cache, result.batch_size, result.lr_schedule, result.precision)
         export_policy(result.checkpoint, args.export, summary, run=args.out)
         print(f"evla-train: exported {result.checkpoint} to {args.export}", file=sys.stderr)
     print(

@@ -43,7 +43,9 @@ def _journal_sha256(dataset: Path) -> str | None:
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 
-def training_summary(run: Path, cache: TrainingCache, batch_size: int, lr_schedule: str) -> dict:
+def training_summary(
+    run: Path, cache: TrainingCache, batch_size: int, lr_schedule: str, precision: str = "float32"
+) -> dict:
     """The facts of a run: the datasets' and the cache's identity (``dataset`` names the
     datasets joined by " + "; ``datasets`` lists each one's journal hash, episodes and frames), steps, the final loss (mean
     of the last :data:`FINAL_LOSS_STEPS` steps, normalised action units), the summed seconds per
@@ -70,6 +72,7 @@ def training_summary(run: Path, cache: TrainingCache, batch_size: int, lr_schedu
         "steps": rows[-1][0] if rows else 0,
         "batch_size": batch_size,
         "lr_schedule": lr_schedule,
+        "precision": precision,
         "final_loss": sum(tail) / len(tail) if tail else None,
         "train_seconds": round(sum(s for _, _, s in rows), 1),
         "seconds_per_step": round(sum(s for _, _, s in rows) / len(rows), 4) if rows else None,

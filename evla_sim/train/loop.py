@@ -50,6 +50,7 @@ from evla_sim.policies.evla.processor_evla import (
 from evla_sim.train.atomic import atomic_folder
 from evla_sim.train.cache import TrainingCache
 from evla_sim.train.lr_schedule import LR_SCHEDULES, learning_rate
+from evla_sim.train.precision import PRECISIONS
 from evla_sim.train.warm_start import warm_start, write_record
 
 DEFAULT_BATCH_SIZE = 32
@@ -71,6 +72,7 @@ class TrainResult:
     model_s: float
     lr_schedule: str = "cosine"
     batch_size: int = DEFAULT_BATCH_SIZE
+    precision: str = "float32"
 
 
 class DivergedError(RuntimeError):
@@ -136,6 +138,7 @@ def save_checkpoint(
     keep: int = 2,
     lr_schedule: str = "cosine",
     batch_size: int = DEFAULT_BATCH_SIZE,
+    precision: str = "float32",
 ) -> Path:
     """Write the step's checkpoint atomically (temporary folder, then rename); returns its model folder."""
     final = Path(out) / CHECKPOINTS / f"{step:06d}"
@@ -148,6 +151,7 @@ def save_checkpoint(
                 "rng": _rng_state(policy),
                 "lr_schedule": lr_schedule,
                 "batch_size": batch_size,
+                "precision": precision,
             },
             tmp / STATE_FILE,
         )
@@ -230,6 +234,7 @@ def train(
     stop_after: int | None = None,
     lr_schedule: str | None = None,
     init_from: str | Path | None = None,
+    precision: str | None = None,
 ) -> TrainResult:
     """Train for ``steps`` total steps (a resumed run counts the checkpoint's steps).
 
@@ -249,6 +254,8 @@ def train(
         init_from: a fresh run only: a trained policy's folder whose weights initialise the
             new policy (:func:`evla_sim.train.warm_start.warm_start`; recorded in
             ``warm_start.json``); None: random initialisation under ``config.seed``.
+        precision: one of :data:`PRECISIONS`; None: the checkpoint's on resume, else
+            ``"float32"``. It is stored in each checkpoint, and a resumed run refuses another.
 
     Raises:
         DivergedError: a step's loss, or the weights at a checkpoint step, are not finite; the
@@ -256,6 +263,8 @@ def train(
     """
     if lr_schedule is not None and lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}; got {lr_schedule!r}")
+    if precision is not None and precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}; got {precision!r}")
     out = Path(out)
     if resume and init_from is not None:
         raise ValueError("init_from applies to a fresh run; a resumed run continues from its own checkpoint")
@@ -279,6 +288,10 @@ def train(
         if batch_size is not None and saved_batch is not None and batch_size != saved_batch:
             raise ValueError(f"--resume: the run uses batch size {saved_batch}; got {batch_size}")
         batch_size = batch_size or saved_batch
+        saved_precision = state.get("precision", "float32")  # checkpoints before it was stored
+        if precision is not None and precision != saved_precision:
+            raise ValueError(f"--resume: the run trains in {saved_precision}; got {precision}")
+        precision = saved_precision
     else:
         torch.manual_seed(config.seed)
         policy = EvlaPolicy(config)
@@ -287,6 +300,7 @@ def train(
         policy = policy.to(config.device)
         pre, post = make_evla_pre_post_processors(config, cache.stats)
     lr_schedule = lr_schedule or "cosine"
+    precision = precision or "float32"
     batch_size = batch_size or DEFAULT_BATCH_SIZE
     if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
         raise ValueError(f"batch_size must be an integer >= 1; got {batch_size!r}")
@@ -302,6 +316,7 @@ def train(
     csv_path = out / "loss.csv"
     rows = read_losses(csv_path, start) if resume else []
     policy.train()
+    device_type = torch.device(config.device).type
     n = len(cache)
     last = None
     losses: list[float] = []
@@ -316,7 +331,8 @@ def train(
             for group in optimizer.param_groups:
                 group["lr"] = lr
             t1 = time.perf_counter()
-            loss, _info = policy.forward(batch)
+            with torch.autocast(device_type, dtype=torch.bfloat16, enabled=precision == "bfloat16"):
+                loss, _info = policy.forward(batch)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -337,7 +353,15 @@ def train(
                     what = f"non-finite weights in {bad!r} (loss {value:.6g})"
                     raise _diverged(step + 1, what, lr, config, lr_schedule, out)
                 last = save_checkpoint(
-                    out, step + 1, policy, pre, post, optimizer, lr_schedule=lr_schedule, batch_size=batch_size
+                    out,
+                    step + 1,
+                    policy,
+                    pre,
+                    post,
+                    optimizer,
+                    lr_schedule=lr_schedule,
+                    batch_size=batch_size,
+                    precision=precision,
                 )
     finally:
         bar.close()
@@ -346,4 +370,4 @@ def train(
     done = len(losses) or 1
     if last is None and checkpoint_dirs(out):  # nothing left to train: the newest checkpoint stands
         last = checkpoint_dirs(out)[-1] / MODEL_DIR
-    return TrainResult(end, last, losses, data_s / done, model_s / done, lr_schedule, batch_size)
+    return TrainResult(end, last, losses, data_s / done, model_s / done, lr_schedule, batch_size, precision)

@@ -188,6 +188,29 @@ def test_the_loss_falls(dataset, tmp_path, fusion):
     assert (tmp_path / "run" / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_bfloat16_autocast_trains_differs_from_float32_and_a_resume_keeps_it(dataset, tmp_path):
+    """precision="bfloat16": the loss falls as in float32, but the losses are not float32's (the
+    forward really ran in bfloat16) and the weights stay float32; a resume keeps the run's
+    precision and refuses another."""
+    config = tiny("image", dataset)
+    cache = build_cache(dataset, config, tmp_path / "cache", progress=False)
+    kwargs = {"steps": 40, "batch_size": 16, "checkpoint_every": 20, "progress": False}
+    f32 = train(cache, config, tmp_path / "f32", **kwargs)
+    bf16 = train(cache, tiny("image", dataset), tmp_path / "bf16", precision="bfloat16", **kwargs)
+    assert bf16.precision == "bfloat16" and f32.precision == "float32"
+    assert all(np.isfinite(bf16.losses)) and np.mean(bf16.losses[-5:]) < 0.9 * np.mean(bf16.losses[:5])
+    assert bf16.losses != f32.losses
+    assert bf16.losses[0] == pytest.approx(f32.losses[0], rel=0.05)  # the same model and batch, rounded
+    policy, _, _ = load_evla_checkpoint(bf16.checkpoint)
+    assert {p.dtype for p in policy.parameters()} == {torch.float32}
+    with pytest.raises(ValueError, match="trains in bfloat16; got float32"):
+        train(cache, config, tmp_path / "bf16", resume=True, precision="float32", **{**kwargs, "steps": 60})
+    resumed = train(cache, config, tmp_path / "bf16", resume=True, **{**kwargs, "steps": 60})
+    assert resumed.precision == "bfloat16" and resumed.step == 60
+    with pytest.raises(ValueError, match="precision must be one of"):
+        train(cache, config, tmp_path / "other", precision="float16", **kwargs)
+
+
 def test_a_resumed_run_equals_an_uninterrupted_one(dataset, tmp_path):
     """6 steps in one go versus 3 steps, a kill (after 4: one step past the checkpoint is lost)
     and a resume to 6: the same losses and identical weights (adapter: image dropout draws

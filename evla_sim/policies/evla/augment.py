@@ -29,8 +29,11 @@ def augment_images(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Augment a (B, 3, H, W) float batch in [0, 1]; returns (augmented batch, (B,) bool mask of
     the augmented samples). Random draws are made on the CPU from ``generator``."""
-    from kornia.enhance import adjust_gamma
-    from kornia.filters import filter2d, get_motion_kernel2d
+    try:
+        from kornia.enhance import adjust_gamma
+        from kornia.filters import filter2d, get_motion_kernel2d
+    except ImportError as err:
+        raise ImportError(f"image augmentation needs kornia: pip install 'evla-sim[train]' ({err})") from err
 
     b = images.shape[0]
     chosen = torch.rand(b, generator=generator) < prob
