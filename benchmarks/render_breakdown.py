@@ -39,15 +39,15 @@ def main(argv=None) -> int:
     env = gym.make("EVLA/PickPlace-v0")
     try:
         expert = for_env(env)
-        obs, info = env.reset(seed=0, options={"config": 3})
+        obs, _ = env.reset(seed=0, options={"config": 3})
         expert.reset()
         states = []
         inner = env.unwrapped
         while len(states) < args.renders:
-            obs, _, terminated, truncated, info = env.step(expert(obs))
+            obs, _, terminated, truncated, _ = env.step(expert(obs))
             states.append(inner.data.qpos.copy())
             if terminated or truncated:
-                obs, info = env.reset(seed=len(states), options={"config": 3})
+                obs, _ = env.reset(seed=len(states), options={"config": 3})
                 expert.reset()
         camera = inner.camera
         camera.render_uint8(states[0])  # makes the renderer and its GL context
