@@ -130,10 +130,10 @@ def small_policies_check(args) -> dict:
     Joint stages, :mod:`evla_sim.bench.paper.study`) trained on random batches of the study's
     shapes (128x96 frames) on the device."""
     import torch
+    from train_speed import make_batch  # benchmarks/train_speed.py, beside this script
 
     from evla_sim.bench.paper.study import ADAPTER_GATE, CNN, EVENT_STAGE, JOINT_STAGE, REPLAN
     from evla_sim.policies.evla import EvlaConfig, EvlaPolicy
-    from evla_sim.policies.evla.configuration_evla import ACTION_KEY, STATE_KEY
 
     configs = {
         "image_only": EvlaConfig(fusion="image", **{**REPLAN, **CNN}),
@@ -144,11 +144,7 @@ def small_policies_check(args) -> dict:
     for name, config in configs.items():
         torch.manual_seed(0)
         policy = EvlaPolicy(config).to(args.device)
-        b = args.batch_size
-        batch = {k: torch.rand(b, 3, config.image_height, config.image_width) for k in config.image_keys}
-        batch[STATE_KEY] = torch.randn(b, 6)
-        batch[ACTION_KEY] = torch.randn(b, config.chunk_size, 6)
-        batch = {k: v.to(args.device) for k, v in batch.items()}
+        batch = {k: v.to(args.device) for k, v in make_batch(config, args.batch_size).items()}
         out[name] = {
             **_time_training(policy, batch, policy.get_optim_params(), 1e-4, args),
             "parameters": _count(policy.parameters()),
