@@ -204,7 +204,8 @@ def main(argv=None) -> int:
     if together > CALL_LIMIT_MIB:
         print(
             f"gpu_bundle: the checkout's tracked files ({manifest['checkout_tracked_mib']} MiB) and the bundle "
-            f"come to {together} MiB, more than one call carries ({CALL_LIMIT_MIB} MiB)",
+            f"come to {together} MiB, more than one call carries ({CALL_LIMIT_MIB} MiB): "
+            "`python benchmarks/gpu_carry.py trim` leaves the committed checkpoints and results behind",
             file=sys.stderr,
         )
     return 0

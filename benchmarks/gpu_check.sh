@@ -7,7 +7,8 @@
 # On a machine with the README's install:        bash benchmarks/gpu_check.sh
 # On a bare CUDA machine (PyTorch, no network):   build the bundle where pip works,
 #     .venv/bin/python benchmarks/gpu_bundle.py --out runs/gpu_bundle
-# copy the checkout with runs/gpu_bundle/ to the GPU machine, then there
+# copy the checkout with runs/gpu_bundle/ to the GPU machine (benchmarks/gpu_carry.py trim first
+# leaves the committed checkpoints and results behind, where a copy is limited to 64 MiB), then there
 #     PYTHON=python3 bash benchmarks/gpu_check.sh --bundle runs/gpu_bundle
 # which installs the bundle's wheels with pip --no-index --no-deps into a folder of its own
 # (EVLA_GPU_SITE, default /tmp/evla_gpu_site) and runs the project from the checkout.
