@@ -144,10 +144,10 @@ def run_pipeline(args: argparse.Namespace) -> int:
         if args.status:
             rows = pipeline.status()
             width = max([len("name"), *(len(r["name"]) for r in rows)]) + 2  # the longest name keeps its gap
-            print(f"{'stage':<10}{'name':<{width}}{'status':<10}{'progress':<22}{'seconds':>9}")
+            print(f"{'stage':<10}{'name':<{width}}{'status':<12}{'progress':<22}{'seconds':>9}")
             for r in rows:
                 secs = "" if r["seconds"] is None else f"{r['seconds']:.0f}"
-                print(f"{r['stage']:<10}{r['name']:<{width}}{r['status']:<10}{r['progress']:<22}{secs:>9}")
+                print(f"{r['stage']:<10}{r['name']:<{width}}{r['status']:<12}{r['progress']:<22}{secs:>9}")
             return 0
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the children on a kill too
         pipeline.run(tuple(args.stage), args.only, jobs=args.jobs, workers=args.workers)

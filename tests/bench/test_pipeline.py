@@ -389,6 +389,53 @@ def test_a_warm_started_policy_trains_after_its_source_and_retrains_when_the_sou
         study.Study((DATASET,), (follower, POLICY), ())
 
 
+def test_a_stage_that_only_warm_starts_another_is_not_committed_and_not_retrained_once_its_follower_is_done(
+    tmp_path,
+):
+    import dataclasses
+
+    from tests.bench.pipeline_study import EVALUATION, POLICY
+
+    stage = dataclasses.replace(POLICY, name="tiny_stage", steps=2, init_from=POLICY.name)
+    final = dataclasses.replace(POLICY, name="tiny_final", steps=2, init_from="tiny_stage")
+    evaluation = dataclasses.replace(EVALUATION, policies=(POLICY.name, "tiny_final"))
+    plan = dataclasses.replace(TINY_STUDY, policies=(POLICY, stage, final), evaluations=(evaluation,))
+    assert [plan.intermediate(p) for p in ("tiny_image", "tiny_stage", "tiny_final")] == [False, True, False]
+    pipeline = Pipeline(tmp_path, plan, progress=False)
+    pipeline.dataset_status = lambda _plan: "done"  # the recording itself is another test's
+    L, stages = Layout(tmp_path), tmp_path / "runs" / "stages"
+    assert pipeline.checkpoint("tiny_stage") == stages / "checkpoints" / "tiny_stage"
+    assert pipeline.recipe("tiny_stage") == stages / "tiny_stage.json"
+    assert (
+        pipeline.checkpoint("tiny_final")
+        == L.checkpoint("tiny_final")
+        == tmp_path / "policies" / "checkpoints" / "tiny_final"
+    )
+
+    children = {c.name: c for c in pipeline._train_children(None, 1, {})}
+    assert set(children) == {"train tiny_image", "train tiny_stage", "train tiny_final"}
+    argv = children["train tiny_stage"].argv
+    assert argv[argv.index("--export") + 1] == str(stages / "checkpoints" / "tiny_stage")
+    argv = children["train tiny_final"].argv
+    assert argv[argv.index("--init-from") + 1] == str(stages / "checkpoints" / "tiny_stage")
+    assert children["train tiny_final"].after == ("train tiny_stage",)
+
+    for done in (POLICY, final):  # a fresh clone: the committed policies, no stage
+        write_stamp(L.checkpoint(done.name) / STAMP, "train", done.name, pipeline.policy_inputs(done), True, 0.0)
+        L.recipe(done.name).write_text(json.dumps({"options": {}}))
+    assert [p.name for p in pipeline.to_train()] == []
+    assert pipeline._train_children(None, 1, {}) == []
+    assert pipeline._record_children(None, 1, needed_only=True) == []  # its data need not be recorded either
+    rows = {r["name"]: r["status"] for r in pipeline.status() if r["stage"] == "train"}
+    assert rows == {"tiny_image": "done", "tiny_stage": "not needed", "tiny_final": "done"}
+    assert [c.name for c in pipeline._train_children(["tiny_stage"], 1, {})] == ["train tiny_stage"]  # when asked
+
+    changed = dataclasses.replace(plan, policies=(POLICY, stage, dataclasses.replace(final, steps=3)))
+    again = Pipeline(tmp_path, changed, progress=False)
+    again.dataset_status = lambda _plan: "done"
+    assert [p.name for p in again.to_train()] == ["tiny_stage", "tiny_final"]  # the follower needs its stage again
+
+
 def test_an_evaluation_cuts_its_presets_tasks_and_names_one_the_preset_lacks(tmp_path):
     """Tab. 3 runs the blur preset's Pick-Place only (the study has no Sorting policies yet);
     a task the preset does not hold is refused by name."""

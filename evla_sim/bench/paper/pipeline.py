@@ -7,7 +7,8 @@ results; its ``policies/`` is put first on the recipe search path, ``EVLA_POLICY
 * ``data/<dataset>/``: the recorded demonstrations (regenerated, never committed);
 * ``runs/<policy>/``: a training run (checkpoints every 250 steps, loss.csv); the policy is
   exported to ``policies/checkpoints/<policy>/`` with its recipe ``policies/<policy>.json``
-  (both committed);
+  (both committed); a stage that only warm-starts another policy (an adapter's Event stage)
+  goes to ``runs/stages/`` the same way and is not committed;
 * ``benchmarks/results/<evaluation>/``: a sweep's table, heatmap, CSV and JSON (committed);
 * ``benchmarks/results/paper_comparison.md`` / ``.json``: the sim's tables beside the paper's.
 
@@ -24,8 +25,8 @@ the sensor's and the expert's default settings, ``TRAIN_VERSION``, ``EVAL_VERSIO
   deleted) and the stage runs again;
 * ``todo`` otherwise.
 
-Datasets are recorded only when a policy that is not done needs them, so a fresh clone with
-the committed checkpoints goes straight to evaluation. Recording and training run as child
+Datasets are recorded, and such a stage trained, only when a policy that is not done needs
+them, so a fresh clone with the committed checkpoints goes straight to evaluation. Recording and training run as child
 processes, ``jobs`` at a time (each with 1 torch thread when ``jobs`` > 1; a training starts
 as soon as its datasets are recorded, beside the recordings still running), logging to
 ``runs/logs/``; children die with the pipeline (Linux ``PR_SET_PDEATHSIG``), and a lock file
@@ -75,9 +76,9 @@ class Pipeline(StudyState):
     def _sync_recipe(self, plan: study.PolicyPlan) -> None:
         """Rewrite a trained policy's recipe when only its plan's ``execution`` changed (the
         checkpoint stands)."""
-        recipe = self.layout.recipe(plan.name)
+        recipe = self.recipe(plan.name)
         if json.loads(recipe.read_text()).get("options") != plan.execution:
-            write_recipe(self.layout, plan)
+            write_recipe(self.layout, plan, self.kept(plan.name))
 
     # stages
 
@@ -130,7 +131,7 @@ class Pipeline(StudyState):
     def _record_children(self, names: list[str] | None, jobs: int, needed_only: bool) -> list[Child]:
         plans = [self.study.dataset(n) for n in names] if names else list(self.study.datasets)
         if needed_only:
-            need = {d for p in self.study.policies if self.policy_status(p) != "done" for d in p.datasets}
+            need = {d for p in self.to_train() for d in p.datasets}
             plans = [p for p in plans if p.name in need]
         children = []
         for plan in plans:
@@ -148,16 +149,21 @@ class Pipeline(StudyState):
     def _train_children(self, names: list[str] | None, jobs: int, recording: dict[str, str]) -> list[Child]:
         """The training children; ``recording`` maps the datasets recorded in the same schedule
         to their children's names (a training waits for those)."""
+        statuses = {p.name: self.policy_status(p) for p in self.study.policies}  # each reads its stamps once
         plans = [self.study.policy(n) for n in names] if names else list(self.study.policies)
-        statuses = {p.name: self.policy_status(p) for p in plans}  # each reads and hashes its stamps once
-        children, training = [], {name for name, status in statuses.items() if status != "done"}
+        due = {p.name for p in plans if statuses[p.name] != "done"}
+        if not names:  # less the intermediate stages that no policy to train starts from
+            due &= {p.name for p in self.to_train(statuses)}
+        children = []
         for plan in plans:
             status = statuses[plan.name]
             if status == "done":
                 self._sync_recipe(plan)
                 continue
+            if plan.name not in due:
+                continue
             init = plan.init_from
-            if init is not None and init not in training and self.policy_status(self.study.policy(init)) != "done":
+            if init is not None and init not in due and statuses[init] != "done":
                 raise PipelineError(
                     f"policy {plan.name} starts from {init}, not trained yet: train it first (or name both in --only)"
                 )
@@ -175,7 +181,7 @@ class Pipeline(StudyState):
                 status = "todo"
             child = self._train_child(plan, status, 1 if jobs > 1 else None)
             child.after = tuple(recording[d] for d in plan.datasets if d in recording)
-            if init in training:
+            if init in due:
                 child.after += (f"train {init}",)
             children.append(child)
         return children
@@ -341,7 +347,7 @@ class Pipeline(StudyState):
         argv = [sys.executable, "-m", "evla_sim.train.cli", "--dataset", *(str(L.dataset(d)) for d in plan.datasets)]
         argv += ["--out", str(run), "--steps", str(plan.steps), "--batch-size", str(plan.batch_size)]
         argv += ["--checkpoint-every", str(CHECKPOINT_EVERY), "--cache-dir", str(L.cache), "--no-progress"]
-        argv += ["--export", str(L.checkpoint(plan.name))]
+        argv += ["--export", str(self.checkpoint(plan.name))]
         if threads:
             argv += ["--threads", str(threads)]
         if status == "partial" and any(run.glob("checkpoints/[0-9]*/training_state.pt")):
@@ -351,12 +357,14 @@ class Pipeline(StudyState):
             write_atomic(config, json.dumps(plan.config).encode())
             argv += ["--fusion", plan.fusion, "--seed", str(plan.seed), "--config-json", str(config)]
             if plan.init_from is not None:
-                argv += ["--init-from", str(L.checkpoint(plan.init_from))]
+                argv += ["--init-from", str(self.checkpoint(plan.init_from))]
         write_stamp(stamp_path, "train", plan.name, inputs, False, previous)
 
         def finish(seconds: float) -> None:
-            write_recipe(L, plan)
+            write_recipe(L, plan, self.kept(plan.name))
             stamp = write_stamp(stamp_path, "train", plan.name, inputs, True, previous + seconds)
-            write_atomic(L.checkpoint(plan.name) / STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
+            write_atomic(
+                self.checkpoint(plan.name) / STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode()
+            )
 
         return Child(f"train {plan.name}", argv, L.logs / f"train-{plan.name}.log", child_env(threads), finish)

@@ -49,11 +49,17 @@ class Layout:
     def run(self, name: str) -> Path:
         return self.root / "runs" / name
 
-    def checkpoint(self, name: str) -> Path:
-        return self.root / "policies" / "checkpoints" / name
+    def policies(self, kept: bool = True) -> Path:
+        """Where exported policies live: ``policies/`` for the study's products, committed
+        beside the code; ``runs/stages/`` (not committed) for a stage that only warm-starts
+        another policy (:meth:`~evla_sim.bench.paper.study.Study.intermediate`)."""
+        return self.root / "policies" if kept else self.root / "runs" / "stages"
 
-    def recipe(self, name: str) -> Path:
-        return self.root / "policies" / f"{name}.json"
+    def checkpoint(self, name: str, kept: bool = True) -> Path:
+        return self.policies(kept) / "checkpoints" / name
+
+    def recipe(self, name: str, kept: bool = True) -> Path:
+        return self.policies(kept) / f"{name}.json"
 
     def results(self, name: str) -> Path:
         return self.root / "benchmarks" / "results" / name
@@ -161,10 +167,11 @@ def last_step(loss_csv: Path) -> int:
         return 0
 
 
-def write_recipe(layout: Layout, plan: study.PolicyPlan) -> Path:
-    """``policies/<name>.json``: the recipe of an exported policy, reading the event frame the
-    checkpoint was trained on, with the plan's ``execution`` as its options."""
-    training = json.loads((layout.checkpoint(plan.name) / "training.json").read_text())
+def write_recipe(layout: Layout, plan: study.PolicyPlan, kept: bool = True) -> Path:
+    """``<name>.json`` beside its checkpoint's folder (:meth:`Layout.policies`): the recipe of an
+    exported policy, reading the event frame the checkpoint was trained on, with the plan's
+    ``execution`` as its options."""
+    training = json.loads((layout.checkpoint(plan.name, kept) / "training.json").read_text())
     config = training["config"]
     recipe = {
         "name": plan.name,
@@ -180,7 +187,7 @@ def write_recipe(layout: Layout, plan: study.PolicyPlan) -> Path:
         "entry_point": "evla_sim.policies.evla.rollout_policy:make_evla_policy",
         "options": dict(plan.execution),
     }
-    path = layout.recipe(plan.name)
+    path = layout.recipe(plan.name, kept)
     write_atomic(path, (json.dumps(recipe, indent=2) + "\n").encode())
     return path
 

@@ -110,17 +110,42 @@ class StudyState:
             return "stale"
         return status
 
+    def kept(self, name: str) -> bool:
+        """Whether the policy ``name`` is exported to ``policies/`` (committed), not to
+        ``runs/stages/``: every policy but a stage that only warm-starts others."""
+        return not self.study.intermediate(name)
+
+    def checkpoint(self, name: str) -> Path:
+        return self.layout.checkpoint(name, self.kept(name))
+
+    def recipe(self, name: str) -> Path:
+        return self.layout.recipe(name, self.kept(name))
+
     def policy_status(self, plan: study.PolicyPlan) -> str:
         """``done`` when the exported checkpoint's stamp matches; else the run folder's status
         (``stale`` when only an export from other inputs is there)."""
         L, inputs = self.layout, self.policy_inputs(plan)
-        exported = read_stamp(L.checkpoint(plan.name) / STAMP)
-        if status_of(exported, inputs, True) == "done" and L.recipe(plan.name).is_file():
+        exported = read_stamp(self.checkpoint(plan.name) / STAMP)
+        if status_of(exported, inputs, True) == "done" and self.recipe(plan.name).is_file():
             return "done"
         run = status_of(read_stamp(L.run(plan.name) / STAMP), inputs, L.run(plan.name).exists())
-        if run == "todo" and L.checkpoint(plan.name).exists():
+        if run == "todo" and self.checkpoint(plan.name).exists():
             return "stale"
         return run
+
+    def to_train(self, statuses: dict[str, str] | None = None) -> list[study.PolicyPlan]:
+        """The policies a full train stage trains: each not done, less the intermediate stages
+        (:meth:`~evla_sim.bench.paper.study.Study.intermediate`) whose followers are all done or
+        need them no more; ``statuses`` (name to :meth:`policy_status`) saves reading stamps."""
+        statuses = statuses if statuses is not None else {p.name: self.policy_status(p) for p in self.study.policies}
+        needed: set[str] = set()
+        for plan in reversed(self.study.policies):  # a follower is listed after the policy it starts from
+            if statuses[plan.name] == "done":
+                continue
+            followers = [p.name for p in self.study.policies if p.init_from == plan.name]
+            if not self.study.intermediate(plan.name) or any(f in needed for f in followers):
+                needed.add(plan.name)
+        return [p for p in self.study.policies if p.name in needed]
 
     def evaluation_status(self, plan: study.EvaluationPlan) -> str:
         folder = self.layout.results(plan.name)
@@ -136,10 +161,14 @@ class StudyState:
             saved = count_lines(L.dataset(plan.name) / "meta" / "evla_sim" / "episodes.jsonl", '"status": "ok"')
             planned = plan.episodes_per_lux * len(plan.lux) + plan.recovery
             rows.append(self._row("record", plan.name, self.dataset_status(plan), f"{saved}/{planned} episodes", stamp))
+        statuses = {p.name: self.policy_status(p) for p in self.study.policies}
+        needed = {p.name for p in self.to_train(statuses)}
         for plan in self.study.policies:
-            stamp = read_stamp(L.checkpoint(plan.name) / STAMP) or read_stamp(L.run(plan.name) / STAMP) or {}
-            status = self.policy_status(plan)
+            stamp = read_stamp(self.checkpoint(plan.name) / STAMP) or read_stamp(L.run(plan.name) / STAMP) or {}
+            status = statuses[plan.name]
             step = plan.steps if status == "done" else last_step(L.run(plan.name) / "loss.csv")
+            if status != "done" and plan.name not in needed:
+                status = "not needed"  # an intermediate stage whose followers are done
             rows.append(self._row("train", plan.name, status, f"{step}/{plan.steps} steps", stamp))
         for plan in self.study.evaluations:
             stamp = read_stamp(L.results(plan.name) / STAMP) or {}

@@ -73,7 +73,8 @@ class DatasetPlan:
 @dataclass(frozen=True)
 class PolicyPlan:
     """An ``evla-train`` run on ``datasets`` (names of :class:`DatasetPlan`), exported to
-    ``policies/checkpoints/<name>`` with the recipe ``policies/<name>.json``.
+    ``policies/checkpoints/<name>`` with the recipe ``policies/<name>.json`` (a stage that only
+    warm-starts others, :meth:`Study.intermediate`, under ``runs/stages/`` instead).
 
     ``config`` holds :class:`~evla_sim.policies.evla.EvlaConfig` fields beyond ``fusion``;
     ``execution`` the recipe options that change how the trained checkpoint acts, not what it
@@ -349,6 +350,17 @@ class Study:
             if name == dataset or (driver is not None and self._needs(driver, dataset, seen)):
                 return True
         return plan.init_from is not None and self._needs(plan.init_from, dataset, seen)
+
+    def intermediate(self, policy: str) -> bool:
+        """Whether ``policy`` is only a stage on the way to others: another policy starts from
+        it (``init_from``), and no evaluation scores it and no dataset's DAgger round is driven
+        by it. The pipeline keeps such a stage out of ``policies/`` (it is not committed) and
+        trains it only while a policy that starts from it must be trained."""
+        return (
+            any(p.init_from == policy for p in self.policies)
+            and not any(policy in e.policies for e in self.evaluations)
+            and not any(d.dagger_policy == policy for d in self.datasets)
+        )
 
     @property
     def names(self) -> set[str]:
