@@ -26,11 +26,12 @@ the sensor's and the expert's default settings, ``TRAIN_VERSION``, ``EVAL_VERSIO
 * ``todo`` otherwise.
 
 Datasets are recorded, and such a stage trained, only when a policy that is not done needs
-them, so a fresh clone with the committed checkpoints goes straight to evaluation. Recording and training run as child
-processes, ``jobs`` at a time (each with 1 torch thread when ``jobs`` > 1; a training starts
-as soon as its datasets are recorded, beside the recordings still running), logging to
-``runs/logs/``; children die with the pipeline (Linux ``PR_SET_PDEATHSIG``), and a lock file
-(``runs/pipeline.lock``) refuses a second pipeline in the same checkout.
+them, so a fresh clone with the committed checkpoints goes straight to evaluation. Recording
+and training run as child processes, ``jobs`` at a time (each with 1 torch thread when ``jobs``
+> 1; a training starts as soon as its datasets are recorded, beside the recordings still
+running), logging to ``runs/logs/``; children die with the pipeline (Linux
+``PR_SET_PDEATHSIG``), and a lock file (``runs/pipeline.lock``) refuses a second pipeline in the
+same checkout.
 """
 
 from __future__ import annotations
