@@ -241,7 +241,8 @@ def test_the_paper_study_names_known_presets_variants_and_policies(tmp_path):
 def test_every_study_adapter_is_made_by_the_one_recipe_and_reads_its_own_event_frame():
     """Each adapter of the plan builds a valid config and trains by the same progressive schedule
     with the gated fusion (Event stage from an image-only policy, then the Joint stage from it);
-    the Tab. 4 and Tab. S4 ones differ from ``adapter`` only in the event frame they read."""
+    the Tab. 4 and Tab. S4 ones differ from ``adapter`` only in the event frame they read, the
+    200-lux one only in its dark frames' range."""
     from evla_sim.bench.paper import study
     from evla_sim.events import EventFrameSpec
     from evla_sim.policies.evla import EvlaConfig
@@ -261,6 +262,8 @@ def test_every_study_adapter_is_made_by_the_one_recipe_and_reads_its_own_event_f
         assert {k: v for k, v in config.items() if k != "event_frame"} == base
         read = EventFrameSpec.from_dict(EvlaConfig(fusion="adapter", **config).event_frame)
         assert all(getattr(read, key) == value for key, value in frame.items())
+    assert plans.policy("adapter_200lux").config == {**base, **study.BRIGHT_DARK_LUX}
+    assert EvlaConfig(fusion="adapter", **base).dark_dropout_lux == [2.0, 25.0]  # the mix keeps the default
 
 
 def test_below_half_interpolates_between_the_bracketing_levels():

@@ -175,6 +175,14 @@ features and so can gate on them, and a penalty on the fusion's event term in li
 75 lux (the earlier ungated adapter 12 of 20), 31 of 40 at 25 lux and 24 of 40 at 20 lux (9 of
 20) (``benchmarks/results/competence``)."""
 
+BRIGHT_DARK_LUX = {"dark_dropout_lux": [2.0, 50.0]}
+"""The 200-lux adapter's dark frames span 2-50 lux, not the default 2-25: its lit frames are all
+200 lux, so with 2-25 nothing it trained on looked like a dim 30-50-lux frame, and its gated
+fusion stayed shut there: 0 and 2 of 20 at 40 and 30 lux (``benchmarks/results/ood`` at commit
+c147cd6), against 17 and 17 with 2-50 lux, and 18 / 14 / 14 of 20 at 100 / 75 / 20 lux against 10
+/ 10 / 15 (``benchmarks/results/competence``, "The 200-lux adapter's dark range"). The mix keeps the
+default: its demonstrations hold 40- and 75-lux frames, where the fusion is penalised as lit."""
+
 _MIX_TEXT = "308 scripted-expert Pick-Place demonstrations at 200, 100, 75 and 40 lux (the paper's mix)"
 _BRIGHT = (BRIGHT_SETTLED, BRIGHT_DAGGER)
 _SETTLED_TEXT = "92 settled-Markovian-expert Pick-Place demonstrations at 200 lux"
@@ -182,13 +190,19 @@ _BRIGHT_TEXT = f"{_SETTLED_TEXT} and 40 DAgger episodes at 200 lux (the paper's 
 
 
 def _adapter_stages(
-    name: str, datasets: tuple[str, ...], image_only: str, text: str, event_frame: dict | None = None
+    name: str,
+    datasets: tuple[str, ...],
+    image_only: str,
+    text: str,
+    event_frame: dict | None = None,
+    data_fields: dict | None = None,
 ) -> tuple[PolicyPlan, ...]:
     """The Event stage ``<name>_events`` from ``image_only``, then the Joint stage ``name``: the
     study's one adapter recipe, reading ``event_frame`` (``EventFrameSpec`` fields; None: the
-    paper's count of the newest 2000 events)."""
+    paper's count of the newest 2000 events), with ``data_fields`` (config fields that fit the
+    recipe to its data, as :data:`BRIGHT_DARK_LUX`)."""
     frame = {} if event_frame is None else {"event_frame": event_frame}
-    recipe = {**REPLAN, **CNN, **ADAPTER_GATE, **frame}
+    recipe = {**REPLAN, **CNN, **ADAPTER_GATE, **(data_fields or {}), **frame}
     return (
         PolicyPlan(
             f"{name}_events",
@@ -268,7 +282,7 @@ POLICIES: tuple[PolicyPlan, ...] = (
         {**REPLAN, **CNN},
     ),
     PolicyPlan("overlay_200lux", _BRIGHT, "overlay", f"E-VLA event overlay, trained on {_BRIGHT_TEXT}", REPLAN),
-    *_adapter_stages("adapter_200lux", _BRIGHT, "image_only_200lux", _BRIGHT_TEXT),
+    *_adapter_stages("adapter_200lux", _BRIGHT, "image_only_200lux", _BRIGHT_TEXT, data_fields=BRIGHT_DARK_LUX),
 ) + tuple(
     plan
     for table, variants in (("Tab. S4", REPRESENTATIONS), ("Tab. 4", WINDOWS))
