@@ -151,10 +151,12 @@ class Pipeline(StudyState):
         """The training children; ``recording`` maps the datasets recorded in the same schedule
         to their children's names (a training waits for those)."""
         statuses = {p.name: self.policy_status(p) for p in self.study.policies}  # each reads its stamps once
-        plans = [self.study.policy(n) for n in names] if names else list(self.study.policies)
-        due = {p.name for p in plans if statuses[p.name] != "done"}
-        if not names:  # less the intermediate stages that no policy to train starts from
-            due &= {p.name for p in self.to_train(statuses)}
+        if names:
+            plans = [self.study.policy(n) for n in names]
+            due = {p.name for p in plans if statuses[p.name] != "done"}
+        else:  # every policy not done, less the intermediate stages no policy to train starts from
+            plans = list(self.study.policies)
+            due = {p.name for p in self.to_train(statuses)}
         children = []
         for plan in plans:
             status = statuses[plan.name]
