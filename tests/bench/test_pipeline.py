@@ -5,6 +5,7 @@ ones after it, moving the old output aside; the sim-vs-paper tables and their ar
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -18,7 +19,7 @@ import pytest
 from evla_sim.bench.paper import paper_comparison
 from evla_sim.bench.paper.evaluations import BLUR, LOWLIGHT
 from evla_sim.bench.paper.pipeline import Pipeline, PipelineError
-from evla_sim.bench.paper.stamps import STAMP, Layout, locked, read_stamp, write_stamp
+from evla_sim.bench.paper.stamps import STAMP, Layout, last_step, locked, read_stamp, write_stamp
 from evla_sim.bench.sweeps.presets import GENERAL_PRESETS
 from tests.bench.pipeline_study import TINY_STUDY, with_steps
 
@@ -95,6 +96,17 @@ def test_the_pipeline_resumes_after_a_kill_skips_what_is_done_and_reruns_what_ch
     ]
     assert len(commands) == 2 and "--resume" in commands[1] and "--resume" not in commands[0]
     assert pipeline.policy_status(TINY_STUDY.policies[0]) == "done"
+
+    # a finished run whose export went missing is exported again from its last checkpoint
+    model = layout.checkpoint("tiny_image") / "model.safetensors"
+    weights = model.read_bytes()
+    shutil.rmtree(layout.checkpoint("tiny_image"))
+    assert pipeline.policy_status(TINY_STUDY.policies[0]) == "partial"
+    assert pipeline.train(jobs=1) == ["train tiny_image"]
+    assert pipeline.policy_status(TINY_STUDY.policies[0]) == "done" and model.read_bytes() == weights
+    log = (layout.logs / "train-tiny_image.log").read_text().splitlines()
+    assert "--resume" in [line for line in log if line.startswith("# ")][-1]
+    assert last_step(layout.run("tiny_image") / "loss.csv") == TINY_STUDY.policies[0].steps  # no step trained
 
     changed = Pipeline(root, with_steps(6), progress=False)  # a changed plan: train and evaluate again
     assert [r["status"] for r in changed.status()] == ["done", "stale", "stale"]

@@ -123,12 +123,16 @@ class StudyState:
 
     def policy_status(self, plan: study.PolicyPlan) -> str:
         """``done`` when the exported checkpoint's stamp matches; else the run folder's status
-        (``stale`` when only an export from other inputs is there)."""
+        (``stale`` when only an export from other inputs is there), with a finished run whose
+        export or recipe is missing counted ``partial``: resuming it exports its last checkpoint
+        without training a step (a follower's ``--init-from`` needs the export)."""
         L, inputs = self.layout, self.policy_inputs(plan)
         exported = read_stamp(self.checkpoint(plan.name) / STAMP)
         if status_of(exported, inputs, True) == "done" and self.recipe(plan.name).is_file():
             return "done"
         run = status_of(read_stamp(L.run(plan.name) / STAMP), inputs, L.run(plan.name).exists())
+        if run == "done":
+            return "partial"
         if run == "todo" and self.checkpoint(plan.name).exists():
             return "stale"
         return run
