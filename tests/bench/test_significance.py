@@ -75,3 +75,38 @@ def test_each_variant_is_compared_on_its_own_and_the_survival_summary_names_wher
     text = to_markdown({"sensitivity": [default, *rows]})
     assert "| `adapter` | `image_only` | b | 20 lux | 0 / 0 (of 10) |" in text
     assert "it does not hold under b (1 of 2)" in text
+
+
+def test_a_table_with_a_mean_column_also_compares_all_levels_at_once():
+    """Tab. 4: per level, then one row on every level's matched episodes (paired on the level
+    too), whose difference is the difference of the two means."""
+    records = []
+    for lux, wins in ((75, 10), (20, 4)):
+        records += [record("adapter_window500", lux, c, 1.0 if c < wins else 0.0) for c in range(10)]
+        records += [record("adapter", lux, c, 1.0 if c < 5 else 0.0) for c in range(10)]
+    rows = paired_comparison({"records": records}, "adapter_window500", "adapter", pooled=True)
+    assert [(r["level"], r["n"], r["successes"]) for r in rows] == [(75.0, 10, 10), (20.0, 10, 4), (None, 20, 14)]
+    assert rows[-1]["levels"] == 2 and rows[-1]["baseline_successes"] == 10
+    assert rows[-1]["difference_points"] == pytest.approx((50.0 - 10.0) / 2)
+    assert "| all 2 levels | 14 / 10 (of 20) | +20.0 |" in to_markdown({"windows": rows})
+    assert [r["level"] for r in paired_comparison({"records": records}, "adapter_window500", "adapter")] == [75, 20]
+
+
+def test_tab4_compares_each_window_adapter_with_the_lowlight_sweeps_2000_event_adapter(tmp_path):
+    import json
+
+    from evla_sim.bench.paper.significance import compare
+
+    own = [record(f"adapter_window{w}", 20, c, 1.0) for w in ("500", "4000", "20ms") for c in range(10)]
+    (tmp_path / "windows").mkdir()
+    (tmp_path / "windows" / "results.json").write_text(json.dumps({"records": own}))
+    lowlight = [record("adapter", 20, c, 0.0) for c in range(10)] + [
+        record("image_only", 20, c, 0.0) for c in range(10)
+    ]
+    (tmp_path / "lowlight").mkdir()
+    (tmp_path / "lowlight" / "results.json").write_text(json.dumps({"records": lowlight}))
+    rows = compare(tmp_path)["windows"]
+    assert {(r["policy"], r["baseline"]) for r in rows} == {
+        (f"adapter_window{w}", "adapter") for w in ("500", "4000", "20ms")
+    }
+    assert all(r["n"] == 10 and r["difference_points"] == 100.0 for r in rows)  # one level: no pooled row

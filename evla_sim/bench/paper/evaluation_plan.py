@@ -48,7 +48,8 @@ class PaperTable:
     :data:`UNITS`) and ``rows`` {sim row (a policy, or ``"policy / variant"``): (the paper's
     label, its success % per level, or None: no paper row)}; ``rows_from`` {row: evaluation}
     names rows another evaluation's sweep scored; ``comparisons`` the (policy, baseline) pairs
-    the paper's claims rest on."""
+    the paper's claims rest on; ``pooled``: the paper's table has a mean over its levels (Tab. 4,
+    Tab. S4), so each pair is also compared on all the levels' episodes at once."""
 
     title: str
     levels: tuple[float, ...]
@@ -56,6 +57,7 @@ class PaperTable:
     rows_from: dict[str, str] = field(default_factory=dict)
     comparisons: tuple[tuple[str, str], ...] = ()
     unit: str = "lux"
+    pooled: bool = False
 
     def __post_init__(self):
         if self.unit not in UNITS:

@@ -268,6 +268,8 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
                 "adapter_window20ms": ("20 ms", (100, 85, 85, 80, 75, 70)),
             },
             rows_from={"adapter": "lowlight"},
+            comparisons=tuple((f"adapter_{w}", "adapter") for w in ("window500", "window4000", "window20ms")),
+            pooled=True,
         ),
     ),
     # Not a paper table: do Tab. 1's conclusions (the adapter against image only at 40 and 20

@@ -2,8 +2,7 @@
 
 For each evaluation in :data:`COMPARISONS`, each of its rows' variants (an event window, a sensor
 constant) and each level of its table (lux, or exposure ms for Tab. 3), two policies are
-compared on the
-episodes both ran (the same task, condition, event-frame variant, fixed configuration and seed):
+compared on the episodes both ran (the same task, condition, event-frame variant, fixed configuration and seed):
 the mean difference of their partial credit in points (0-100 per episode; a failed episode
 scores 0), its 95 % percentile-bootstrap interval, and the two-sided p of the exact sign-flip
 test of that difference (:func:`~evla_sim.bench.sweeps.stats.sign_flip_test`: exact up to 16
@@ -11,7 +10,10 @@ non-zero differences, else 20,000 Monte-Carlo sign patterns). Successes of each 
 Written by the pipeline's ``tables`` stage as ``benchmarks/results/significance.md`` and ``.json``.
 A table of several variants also says, per pair and level, under how many variants the
 difference holds at p < 0.05 with the sign it has with the default sensor and frame (the
-rows its ``rows_from`` evaluation scored, e.g. ``sensitivity``'s from ``lowlight``).
+rows its ``rows_from`` evaluation scored, e.g. ``sensitivity``'s from ``lowlight``). A row
+another sweep of the same preset scored (Tab. 4's 2000-event adapter, from ``lowlight``) is
+compared on that sweep's episodes, and a table with a mean column (Tab. 4) also gets each pair on
+all its levels' episodes at once.
 """
 
 from __future__ import annotations
@@ -26,21 +28,36 @@ from evla_sim.bench.sweeps.compare import episode_points
 from evla_sim.bench.sweeps.stats import bootstrap_mean_interval, sign_flip_test
 from evla_sim.records import write_atomic
 
+PLANS = {plan.name: plan for plan in EVALUATIONS if plan.paper is not None and plan.paper.comparisons}
+"""The evaluations whose :class:`~evla_sim.bench.paper.evaluations.PaperTable` names the
+(policy, baseline) pairs the paper's claims rest on (Tab. 1 and Tab. 3: the mix policies; Tab. 2:
+those trained at 200 lux only; Tab. 4: each window's adapter against the 2000-event one)."""
 COMPARISONS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
-    plan.name: (plan.paper.comparisons, plan.paper.unit)
-    for plan in EVALUATIONS
-    if plan.paper is not None and plan.paper.comparisons
+    name: (plan.paper.comparisons, plan.paper.unit) for name, plan in PLANS.items()
 }
-"""Per evaluation: the (policy, baseline) pairs the paper's claims rest on (Tab. 1 and Tab. 3:
-the mix policies; Tab. 2: those trained at 200 lux only) and its table's unit, from its
-:class:`~evla_sim.bench.paper.evaluations.PaperTable`."""
+"""Per evaluation: its pairs and its table's unit."""
 DEFAULT_ROWS: dict[str, tuple[str, tuple[float, ...]]] = {
-    plan.name: (next(iter(plan.paper.rows_from.values())), plan.paper.levels)
-    for plan in EVALUATIONS
-    if plan.paper is not None and plan.paper.comparisons and plan.paper.rows_from
+    name: (source, plan.paper.levels)
+    for name, plan in PLANS.items()
+    for source in dict.fromkeys(s for p, s in plan.paper.rows_from.items() if p in plan.policies)
 }
-"""Per evaluation of several variants: the evaluation whose episodes are its default row (the
-default sensor and event frame), and the levels it compares there."""
+"""Per evaluation of several variants of its own policies (``sensitivity``): the evaluation whose
+episodes are its default row (the default sensor and event frame), and the levels it compares there."""
+
+
+def borrowed_records(results_dir: Path, name: str) -> list[dict]:
+    """The episodes of the rows an evaluation takes from another sweep of the same preset
+    (``rows_from`` naming a policy it does not run itself, as Tab. 4's 2000-event ``adapter``
+    from ``lowlight``), from that sweep's results.json under ``results_dir``; none where it has
+    not run."""
+    plan = PLANS[name]
+    out = []
+    for policy, source in plan.paper.rows_from.items():
+        path = Path(results_dir) / source / "results.json"
+        if policy not in plan.policies and path.is_file():
+            out += [r for r in json.loads(path.read_text())["records"] if r["job"]["policy"] == policy]
+    return out
+
 
 ALPHA = 0.05
 
@@ -61,10 +78,11 @@ def _scores(results: dict, policy: str, unit: str) -> dict[tuple, tuple[float, f
     return out
 
 
-def paired_comparison(results: dict, policy: str, baseline: str, unit: str = "lux") -> list[dict]:
+def paired_comparison(results: dict, policy: str, baseline: str, unit: str = "lux", pooled: bool = False) -> list[dict]:
     """One row per level in ``unit`` (lux or exposure ms; mildest first) of ``policy`` against
-    ``baseline`` on their matched episodes of one sweep's results.json; empty when either has no
-    episodes."""
+    ``baseline`` on their matched episodes of one sweep's results.json; with ``pooled``, then one
+    row (``level`` None, ``levels`` their count) on the episodes of all levels at once, matched
+    on level too: the test of the paper's mean column. Empty when either has no episodes."""
     mine, theirs = _scores(results, policy, unit), _scores(results, baseline, unit)
     by_cell: dict[tuple[str, float], list[tuple]] = {}
     variants: list[str] = []  # in the sweep's order
@@ -74,31 +92,45 @@ def paired_comparison(results: dict, policy: str, baseline: str, unit: str = "lu
         label = record["job"]["variant"]["label"]
         if label not in variants and any(v == label for v, _ in by_cell):
             variants.append(label)
-    rows = []
-    for variant, level in (
-        (v, lv) for v in variants for lv in mildest_first({lv for u, lv in by_cell if u == v}, unit)
-    ):
-        pairs = by_cell[(variant, level)]
+
+    def row(variant: str, level: float | None, pairs: list[tuple]) -> dict:
         diffs = np.array([a[1] - b[1] for a, b in pairs])
         lo, hi = bootstrap_mean_interval(diffs)
         p, how = sign_flip_test(diffs / 100.0)
-        rows.append(
-            {
-                "policy": policy,
-                "baseline": baseline,
-                "variant": variant,
-                "level": level,
-                "unit": unit,
-                "n": len(pairs),
-                "successes": sum(a[2] for a, _ in pairs),
-                "baseline_successes": sum(b[2] for _, b in pairs),
-                "difference_points": float(diffs.mean()),
-                "ci95_points": [lo, hi],
-                "p": p,
-                "test": how,
-            }
-        )
+        return {
+            "policy": policy,
+            "baseline": baseline,
+            "variant": variant,
+            "level": level,
+            "unit": unit,
+            "n": len(pairs),
+            "successes": sum(a[2] for a, _ in pairs),
+            "baseline_successes": sum(b[2] for _, b in pairs),
+            "difference_points": float(diffs.mean()),
+            "ci95_points": [lo, hi],
+            "p": p,
+            "test": how,
+        }
+
+    rows = []
+    for variant in variants:
+        levels = mildest_first({lv for v, lv in by_cell if v == variant}, unit)
+        rows += [row(variant, level, by_cell[(variant, level)]) for level in levels]
+        if pooled and len(levels) > 1:
+            rows.append(
+                {
+                    **row(variant, None, [pair for lv in levels for pair in by_cell[(variant, lv)]]),
+                    "levels": len(levels),
+                }
+            )
     return rows
+
+
+def level_text(row: dict) -> str:
+    """A comparison row's level as the tables write it: ``20 lux``, ``100 ms``, or ``all 6 levels``."""
+    if row["level"] is None:
+        return f"all {row['levels']} levels" if "levels" in row else "all levels"
+    return f"{row['level']:g} {row['unit']}"
 
 
 def compare(results_dir: Path) -> dict[str, list[dict]]:
@@ -109,7 +141,9 @@ def compare(results_dir: Path) -> dict[str, list[dict]]:
         path = Path(results_dir) / name / "results.json"
         if path.is_file():
             results = json.loads(path.read_text())
-            rows = [row for a, b in pairs for row in paired_comparison(results, a, b, unit)]
+            results = {**results, "records": results["records"] + borrowed_records(results_dir, name)}
+            pooled = PLANS[name].paper.pooled
+            rows = [row for a, b in pairs for row in paired_comparison(results, a, b, unit, pooled)]
             if name in DEFAULT_ROWS:
                 source, levels = DEFAULT_ROWS[name]
                 source_path = Path(results_dir) / source / "results.json"
@@ -174,7 +208,7 @@ def to_markdown(comparison: dict[str, list[dict]]) -> str:
             lines.append(
                 f"| `{r['policy']}` | `{r['baseline']}` | "
                 + (f"{r.get('variant') or '-'} | " if varied else "")
-                + f"{r['level']:g} {r['unit']} | {r['successes']} / "
+                + f"{level_text(r)} | {r['successes']} / "
                 f"{r['baseline_successes']} (of {r['n']}) | {r['difference_points']:+.1f} | "
                 f"{r['ci95_points'][0]:+.1f} .. {r['ci95_points'][1]:+.1f} | {p} |"
             )
@@ -186,7 +220,7 @@ def to_markdown(comparison: dict[str, list[dict]]) -> str:
                 else "does not hold under " + ", ".join(s["fails_under"])
             )
             lines.append(
-                f"- `{s['policy']}` against `{s['baseline']}` at {s['level']:g} {s['unit']}: default "
+                f"- `{s['policy']}` against `{s['baseline']}` at {level_text(s)}: default "
                 f"{s['default_difference_points']:+.1f} points (p = {s['default_p']:.3g}); at p < {ALPHA} with "
                 f"that sign it {verdict} ({len(s['holds_under'])} of "
                 f"{len(s['holds_under']) + len(s['fails_under'])})"
