@@ -3,6 +3,7 @@ training and sweeps: a SIGKILLed pipeline keeps its lock while its child runs an
 afterwards; a finished pipeline skips every stage; a changed input reruns that stage and the
 ones after it, moving the old output aside; the sim-vs-paper tables and their arithmetic."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -211,6 +212,14 @@ def test_the_tables_stage_reports_an_unfinished_sweep_as_partial(tmp_path):
     assert len(ResultsFile(folder / "results.jsonl").load()) == 2
     assert not json.loads((folder / "results.json").read_text())["partial"]
 
+    changed = Pipeline(tmp_path, study.Study((), (), (dataclasses.replace(plan, configs=(0,)),)), progress=False)
+    assert changed.evaluation_status(changed.study.evaluations[0]) == "stale"
+    changed.tables()  # a changed plan: the table is the earlier plan's, and says so
+    assert (
+        "**Stale:** a policy or the plan of this sweep changed" in (folder.parent / "paper_comparison.md").read_text()
+    )
+    assert json.loads((folder.parent / "paper_comparison.json").read_text())["lowlight"]["stale"]
+
 
 def test_an_interrupted_sweep_keeps_its_time_in_the_partial_stamp(tmp_path, monkeypatch):
     """Ctrl-C during a sweep leaves the stamp partial with the seconds that run spent, so the
@@ -381,8 +390,6 @@ def test_children_start_after_the_children_they_wait_for_and_are_skipped_when_th
 
 
 def test_a_warm_started_policy_trains_after_its_source_and_retrains_when_the_source_changes(tmp_path):
-    import dataclasses
-
     from evla_sim.bench.paper import study
     from tests.bench.pipeline_study import DATASET, POLICY
 
@@ -407,8 +414,6 @@ def test_a_warm_started_policy_trains_after_its_source_and_retrains_when_the_sou
 def test_a_stage_that_only_warm_starts_another_is_not_committed_and_not_retrained_once_its_follower_is_done(
     tmp_path,
 ):
-    import dataclasses
-
     from tests.bench.pipeline_study import EVALUATION, POLICY
 
     stage = dataclasses.replace(POLICY, name="tiny_stage", steps=2, init_from=POLICY.name)
@@ -530,7 +535,6 @@ def test_a_dataset_of_an_older_format_is_stale_and_recorded_again(tmp_path):
 
 def _dagger_study():
     """The tiny study plus a DAgger dataset driven by its policy, and a policy trained on both."""
-    import dataclasses
 
     from evla_sim.bench.paper import study
     from tests.bench.pipeline_study import DATASET, POLICY
@@ -547,8 +551,6 @@ def test_a_dagger_dataset_records_after_its_policy_trains_and_again_when_that_po
     evla-record, and hashes that policy's inputs; alone it is refused until that policy is
     trained; a plan naming an unknown policy, a policy that trains on its own DAgger data or the
     timed expert (no oracle) is refused by name."""
-    import dataclasses
-
     from evla_sim.bench.paper import study
     from evla_sim.data.cli import _parser
     from tests.bench.pipeline_study import DATASET, POLICY

@@ -110,3 +110,5 @@ def test_tab4_compares_each_window_adapter_with_the_lowlight_sweeps_2000_event_a
         (f"adapter_window{w}", "adapter") for w in ("500", "4000", "20ms")
     }
     assert all(r["n"] == 10 and r["difference_points"] == 100.0 for r in rows)  # one level: no pooled row
+    assert "windows" not in compare(tmp_path, stale=frozenset({"windows"}))  # the earlier policies' episodes
+    assert "windows" not in compare(tmp_path, stale=frozenset({"lowlight"}))  # its 2000-event row is stale

@@ -313,6 +313,8 @@ EVALUATIONS: tuple[EvaluationPlan, ...] = (
                 "adapter": ("Accu. Count", _ADAPTER_TAB1),
             },
             rows_from={"adapter": "lowlight"},
+            comparisons=tuple((f"adapter_{r}", "adapter") for r in ("polarity_sum", "time_surface", "voxel_grid")),
+            pooled=True,
         ),
     ),
 )

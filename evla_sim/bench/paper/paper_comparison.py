@@ -186,9 +186,10 @@ def compare_evaluation(name: str, results: dict, where: str, borrowed: dict | No
     }
 
 
-def compare(results_dir: Path) -> dict:
+def compare(results_dir: Path, stale: frozenset[str] = frozenset()) -> dict:
     """The comparison of every evaluation in PAPER whose results.json exists in
-    ``results_dir/<evaluation>/``."""
+    ``results_dir/<evaluation>/``; those named in ``stale`` (their policies or plan changed since
+    the sweep ran) are marked so."""
     out = {}
     for name, paper in PAPER.items():
         path = Path(results_dir) / name / "results.json"
@@ -200,7 +201,7 @@ def compare(results_dir: Path) -> dict:
             if source_path.is_file():
                 borrowed[row] = measured_cells(json.loads(source_path.read_text()), paper["unit"]).get(row, {})
                 where += f"; row {row} from benchmarks/results/{source}/"
-        out[name] = compare_evaluation(name, json.loads(path.read_text()), where, borrowed)
+        out[name] = {**compare_evaluation(name, json.loads(path.read_text()), where, borrowed), "stale": name in stale}
     return out
 
 
@@ -225,6 +226,15 @@ def to_markdown(comparison: dict) -> str:
             f"results: `{table['results']}` (commit {table['commit']})",
             "",
         ]
+        if table.get("stale"):
+            blocks += [
+                (
+                    "**Stale:** a policy or the plan of this sweep changed since it ran (`evla-bench pipeline "
+                    "--status`), so its own rows are the earlier policies' until the pipeline's evaluate stage runs "
+                    "it again."
+                ),
+                "",
+            ]
         if table.get("partial"):
             blocks += [
                 (
@@ -255,10 +265,10 @@ def to_markdown(comparison: dict) -> str:
     return "\n".join(blocks) + "\n"
 
 
-def write(results_dir: Path) -> list[Path]:
-    """Write ``paper_comparison.md`` and ``.json`` into ``results_dir``; returns their paths
-    (none when no evaluation has results yet)."""
-    comparison = compare(results_dir)
+def write(results_dir: Path, stale: frozenset[str] = frozenset()) -> list[Path]:
+    """Write ``paper_comparison.md`` and ``.json`` into ``results_dir``, the evaluations named in
+    ``stale`` marked stale; returns their paths (none when no evaluation has results yet)."""
+    comparison = compare(results_dir, stale)
     if not comparison:
         return []
     md, js = Path(results_dir) / "paper_comparison.md", Path(results_dir) / "paper_comparison.json"

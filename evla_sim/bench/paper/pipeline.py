@@ -255,9 +255,10 @@ class Pipeline(StudyState):
         return ran
 
     def tables(self) -> list[Path]:
-        """``benchmarks/results/paper_comparison.md`` and ``.json`` from the results there,
-        after writing the report of each unfinished sweep's episodes so far (its results.json
-        then says ``"partial": true``, and the comparison marks the table partial)."""
+        """``benchmarks/results/paper_comparison.md`` and ``.json`` and the significance tests
+        from the results there, after writing the report of each unfinished sweep's episodes so
+        far (its results.json then says ``"partial": true``, and the comparison marks the table
+        partial); a stale sweep's table is marked stale and its tests left out."""
         from evla_sim.bench.paper import paper_comparison, significance
 
         written = []
@@ -267,7 +268,8 @@ class Pipeline(StudyState):
                 self.sweep(plan).report(folder)
                 written.append(folder / "results.json")
         results = self.layout.root / "benchmarks" / "results"
-        return written + paper_comparison.write(results) + significance.write(results)
+        stale = frozenset(p.name for p in self.study.evaluations if self.evaluation_status(p) == "stale")
+        return written + paper_comparison.write(results, stale) + significance.write(results, stale)
 
     def run(self, stages=STAGES, only: list[str] | None = None, jobs: int = 2, workers: int | None = None) -> None:
         """The ``stages`` in order; ``only`` restricts each stage to the named datasets,

@@ -133,12 +133,16 @@ def level_text(row: dict) -> str:
     return f"{row['level']:g} {row['unit']}"
 
 
-def compare(results_dir: Path) -> dict[str, list[dict]]:
+def compare(results_dir: Path, stale: frozenset[str] = frozenset()) -> dict[str, list[dict]]:
     """Every comparison of :data:`COMPARISONS` whose evaluation has a results.json under
-    ``results_dir``."""
+    ``results_dir``, less those whose sweep, or a sweep it takes rows from, is in ``stale`` (its
+    policies or plan changed since it ran: a test of the earlier policies would read as one of the
+    current ones)."""
     out = {}
     for name, (pairs, unit) in COMPARISONS.items():
         path = Path(results_dir) / name / "results.json"
+        if {name, *PLANS[name].paper.rows_from.values()} & stale:
+            continue
         if path.is_file():
             results = json.loads(path.read_text())
             results = {**results, "records": results["records"] + borrowed_records(results_dir, name)}
@@ -230,10 +234,10 @@ def to_markdown(comparison: dict[str, list[dict]]) -> str:
     return "\n".join(lines)
 
 
-def write(results_dir: Path) -> list[Path]:
+def write(results_dir: Path, stale: frozenset[str] = frozenset()) -> list[Path]:
     """Write ``significance.md`` and ``.json`` into ``results_dir`` (none when no compared
-    evaluation has results)."""
-    comparison = compare(results_dir)
+    evaluation has results), leaving out the ``stale`` sweeps (:func:`compare`)."""
+    comparison = compare(results_dir, stale)
     if not comparison:
         return []
     md, js = Path(results_dir) / "significance.md", Path(results_dir) / "significance.json"
