@@ -2,8 +2,8 @@
 
 For each evaluation in :data:`COMPARISONS`, each of its rows' variants (an event window, a sensor
 constant) and each level of its table (lux, or exposure ms for Tab. 3), two policies are
-compared on the episodes both ran (the same task, condition, event-frame variant, fixed configuration and seed):
-the mean difference of their partial credit in points (0-100 per episode; a failed episode
+compared on the episodes both ran (the same task, condition, event-frame variant, fixed
+configuration and seed): the mean difference of their partial credit in points (0-100 per episode; a failed episode
 scores 0), its 95 % percentile-bootstrap interval, and the two-sided p of the exact sign-flip
 test of that difference (:func:`~evla_sim.bench.sweeps.stats.sign_flip_test`: exact up to 16
 non-zero differences, else 20,000 Monte-Carlo sign patterns). Successes of each are given too.
@@ -12,8 +12,8 @@ A table of several variants also says, per pair and level, under how many varian
 difference holds at p < 0.05 with the sign it has with the default sensor and frame (the
 rows its ``rows_from`` evaluation scored, e.g. ``sensitivity``'s from ``lowlight``). A row
 another sweep of the same preset scored (Tab. 4's 2000-event adapter, from ``lowlight``) is
-compared on that sweep's episodes, and a table with a mean column (Tab. 4) also gets each pair on
-all its levels' episodes at once.
+compared on that sweep's episodes, and a table with a mean column (Tab. 4, Tab. S4) also gets
+each pair on all its levels' episodes at once.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ from evla_sim.records import write_atomic
 PLANS = {plan.name: plan for plan in EVALUATIONS if plan.paper is not None and plan.paper.comparisons}
 """The evaluations whose :class:`~evla_sim.bench.paper.evaluations.PaperTable` names the
 (policy, baseline) pairs the paper's claims rest on (Tab. 1 and Tab. 3: the mix policies; Tab. 2:
-those trained at 200 lux only; Tab. 4: each window's adapter against the 2000-event one)."""
+those trained at 200 lux only; Tab. 4 and Tab. S4: each window's or representation's adapter
+against the 2000-event count one)."""
 COMPARISONS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
     name: (plan.paper.comparisons, plan.paper.unit) for name, plan in PLANS.items()
 }
