@@ -112,3 +112,21 @@ def test_tab4_compares_each_window_adapter_with_the_lowlight_sweeps_2000_event_a
     assert all(r["n"] == 10 and r["difference_points"] == 100.0 for r in rows)  # one level: no pooled row
     assert "windows" not in compare(tmp_path, stale=frozenset({"windows"}))  # the earlier policies' episodes
     assert "windows" not in compare(tmp_path, stale=frozenset({"lowlight"}))  # its 2000-event row is stale
+
+
+def test_the_sensitivity_table_takes_its_default_rows_from_lowlight_at_its_own_levels(tmp_path):
+    import json
+
+    from evla_sim.bench.paper.significance import compare
+
+    own = [varied(p, 20, c, 1.0 if p == "adapter" else 0.0, "DVS threshold x0.8") for p in ("adapter", "image_only") for c in range(4)]  # fmt: skip
+    lowlight = [record(p, lux, c, 0.5) for p in ("adapter", "image_only") for lux in (75, 20) for c in range(4)]
+    for name, records in (("sensitivity", own), ("lowlight", lowlight)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps({"records": records}))
+    rows = compare(tmp_path)["sensitivity"]
+    assert [(r["variant"], r["level"]) for r in rows] == [
+        ("default (from lowlight)", 20.0),
+        ("DVS threshold x0.8", 20.0),
+    ]
+    assert rows[0]["difference_points"] == 0.0 and rows[1]["difference_points"] == 100.0  # 75 lux: not this table's

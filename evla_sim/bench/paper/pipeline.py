@@ -262,13 +262,14 @@ class Pipeline(StudyState):
         from evla_sim.bench.paper import paper_comparison, significance
 
         written = []
+        statuses = {plan.name: self.evaluation_status(plan) for plan in self.study.evaluations}  # stamps read once
         for plan in self.study.evaluations:
             folder = self.layout.results(plan.name)
-            if self.evaluation_status(plan) == "partial" and (folder / "results.jsonl").is_file():
+            if statuses[plan.name] == "partial" and (folder / "results.jsonl").is_file():
                 self.sweep(plan).report(folder)
                 written.append(folder / "results.json")
         results = self.layout.root / "benchmarks" / "results"
-        stale = frozenset(p.name for p in self.study.evaluations if self.evaluation_status(p) == "stale")
+        stale = frozenset(name for name, status in statuses.items() if status == "stale")
         return written + paper_comparison.write(results, stale) + significance.write(results, stale)
 
     def run(self, stages=STAGES, only: list[str] | None = None, jobs: int = 2, workers: int | None = None) -> None:

@@ -3,17 +3,17 @@
 For each evaluation in :data:`COMPARISONS`, each of its rows' variants (an event window, a sensor
 constant) and each level of its table (lux, or exposure ms for Tab. 3), two policies are
 compared on the episodes both ran (the same task, condition, event-frame variant, fixed
-configuration and seed): the mean difference of their partial credit in points (0-100 per episode; a failed episode
-scores 0), its 95 % percentile-bootstrap interval, and the two-sided p of the exact sign-flip
-test of that difference (:func:`~evla_sim.bench.sweeps.stats.sign_flip_test`: exact up to 16
-non-zero differences, else 20,000 Monte-Carlo sign patterns). Successes of each are given too.
-Written by the pipeline's ``tables`` stage as ``benchmarks/results/significance.md`` and ``.json``.
-A table of several variants also says, per pair and level, under how many variants the
-difference holds at p < 0.05 with the sign it has with the default sensor and frame (the
-rows its ``rows_from`` evaluation scored, e.g. ``sensitivity``'s from ``lowlight``). A row
-another sweep of the same preset scored (Tab. 4's 2000-event adapter, from ``lowlight``) is
-compared on that sweep's episodes, and a table with a mean column (Tab. 4, Tab. S4) also gets
-each pair on all its levels' episodes at once.
+configuration and seed): the mean difference of their partial credit in points (0-100 per
+episode; a failed episode scores 0), its 95 % percentile-bootstrap interval, and the two-sided p
+of the exact sign-flip test of that difference (:func:`~evla_sim.bench.sweeps.stats.sign_flip_test`:
+exact up to 16 non-zero differences, else 20,000 Monte-Carlo sign patterns). Successes of each
+are given too. Written by the pipeline's ``tables`` stage as ``benchmarks/results/significance.md``
+and ``.json``. The rows a table takes from another sweep of the same preset (``rows_from``: Tab.
+4's 2000-event adapter, ``sensitivity``'s default sensor, from ``lowlight``) are compared on that
+sweep's episodes. A table of several variants also says, per pair and level, under how many
+variants the difference holds at p < 0.05 with the sign it has with the default sensor and
+frame; a table with a mean column (Tab. 4, Tab. S4) also gets each pair on all its levels'
+episodes at once.
 """
 
 from __future__ import annotations
@@ -37,26 +37,24 @@ COMPARISONS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
     name: (plan.paper.comparisons, plan.paper.unit) for name, plan in PLANS.items()
 }
 """Per evaluation: its pairs and its table's unit."""
-DEFAULT_ROWS: dict[str, tuple[str, tuple[float, ...]]] = {
-    name: (source, plan.paper.levels)
-    for name, plan in PLANS.items()
-    for source in dict.fromkeys(s for p, s in plan.paper.rows_from.items() if p in plan.policies)
-}
-"""Per evaluation of several variants of its own policies (``sensitivity``): the evaluation whose
-episodes are its default row (the default sensor and event frame), and the levels it compares there."""
 
 
 def borrowed_records(results_dir: Path, name: str) -> list[dict]:
-    """The episodes of the rows an evaluation takes from another sweep of the same preset
-    (``rows_from`` naming a policy it does not run itself, as Tab. 4's 2000-event ``adapter``
-    from ``lowlight``), from that sweep's results.json under ``results_dir``; none where it has
-    not run."""
+    """The episodes of the rows an evaluation's table takes from other sweeps of the same preset
+    (``rows_from``: Tab. 4's 2000-event ``adapter``, or ``sensitivity``'s default-sensor rows, from
+    ``lowlight``) at the table's levels, from those sweeps' results.json under ``results_dir``;
+    none from a sweep that has not run."""
     plan = PLANS[name]
     out = []
     for policy, source in plan.paper.rows_from.items():
         path = Path(results_dir) / source / "results.json"
-        if policy not in plan.policies and path.is_file():
-            out += [r for r in json.loads(path.read_text())["records"] if r["job"]["policy"] == policy]
+        if path.is_file():
+            out += [
+                r
+                for r in json.loads(path.read_text())["records"]
+                if r["job"]["policy"] == policy
+                and condition_level(r["job"]["condition"], plan.paper.unit) in plan.paper.levels
+            ]
     return out
 
 
@@ -129,9 +127,7 @@ def paired_comparison(results: dict, policy: str, baseline: str, unit: str = "lu
 
 def level_text(row: dict) -> str:
     """A comparison row's level as the tables write it: ``20 lux``, ``100 ms``, or ``all 6 levels``."""
-    if row["level"] is None:
-        return f"all {row['levels']} levels" if "levels" in row else "all levels"
-    return f"{row['level']:g} {row['unit']}"
+    return f"all {row['levels']} levels" if row["level"] is None else f"{row['level']:g} {row['unit']}"
 
 
 def compare(results_dir: Path, stale: frozenset[str] = frozenset()) -> dict[str, list[dict]]:
@@ -146,18 +142,14 @@ def compare(results_dir: Path, stale: frozenset[str] = frozenset()) -> dict[str,
             continue
         if path.is_file():
             results = json.loads(path.read_text())
-            results = {**results, "records": results["records"] + borrowed_records(results_dir, name)}
+            own = results["records"]
+            merged = {**results, "records": borrowed_records(results_dir, name) + own}
             pooled = PLANS[name].paper.pooled
-            rows = [row for a, b in pairs for row in paired_comparison(results, a, b, unit, pooled)]
-            if name in DEFAULT_ROWS:
-                source, levels = DEFAULT_ROWS[name]
-                source_path = Path(results_dir) / source / "results.json"
-                if source_path.is_file():
-                    default = json.loads(source_path.read_text())
-                    found = [
-                        r for a, b in pairs for r in paired_comparison(default, a, b, unit) if r["level"] in levels
-                    ]
-                    rows = [{**r, "variant": f"default (from {source})"} for r in found] + rows
+            rows = [row for a, b in pairs for row in paired_comparison(merged, a, b, unit, pooled)]
+            # a variant only the borrowed episodes have is the other sweep's default sensor and frame
+            labels = {r["job"]["variant"]["label"] for r in own}
+            sources = ", ".join(dict.fromkeys(PLANS[name].paper.rows_from.values()))
+            rows = [r if r["variant"] in labels else {**r, "variant": f"default (from {sources})"} for r in rows]
             out[name] = rows
     return out
 
