@@ -25,6 +25,8 @@ manifest hash):
   :mod:`evla_sim.train.dark_frames`); the manifest's ``dark_frames`` says how each dataset's were made;
 * ``observation.images.wrist_events_dark.npy`` (``DARK_EVENTS_KEY``), with ``dark_events`` too:
   (N, 3, H, W) uint8, each event frame at its dark frame's lux (:mod:`evla_sim.train.dark_frames`);
+* ``task.npy`` (N,) int16, with ``EvlaConfig.tasks`` only: each frame's instruction as its
+  index in the manifest's ``tasks`` (the config's list);
 * ``state.npy`` (N, 6) float32, ``action.npy`` (N, chunk, 6) float32 (LeRobot SO100 units,
   not normalised), ``action_is_pad.npy`` (N, chunk) bool (True past the episode's end, where
   the chunk repeats the last action, as LeRobot pads), ``episode_index.npy`` (N,) int64: the
@@ -86,7 +88,7 @@ def _file_identity(root: Path) -> list[list]:
 
 def input_settings(config: EvlaConfig) -> dict:
     """The config fields that change what the cache holds."""
-    return {
+    out = {
         "fusion": config.fusion,
         "image_height": config.image_height,
         "image_width": config.image_width,
@@ -99,6 +101,9 @@ def input_settings(config: EvlaConfig) -> dict:
         "chunk_size": config.chunk_size,
         "dark_frames": dark_frame_settings(config),
     }
+    if config.tasks:  # only then, so the caches of unconditioned policies keep their keys
+        out["tasks"] = list(config.tasks)
+    return out
 
 
 def read_recording(root: Path) -> dict:
@@ -140,7 +145,8 @@ def open_dataset(root: Path, recording: dict):
 class TrainingCache:
     """An opened cache: memory-mapped arrays (read-only) and its manifest; ``dark``: the dark
     frames (N, 3, H, W) uint8, or None where the config uses none; ``dark_events``: the dark
-    event frames, the same, or None."""
+    event frames, the same, or None; ``task``: (N,) each frame's index in the manifest's
+    ``tasks``, or None for an unconditioned policy."""
 
     path: Path
     manifest: dict
@@ -151,6 +157,7 @@ class TrainingCache:
     episode_index: np.ndarray
     dark: np.ndarray | None = None
     dark_events: np.ndarray | None = None
+    task: np.ndarray | None = None
     _episode_starts: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
@@ -177,7 +184,8 @@ class TrainingCache:
     def batch(self, indices: np.ndarray, motion_steps: int = 0) -> dict[str, torch.Tensor]:
         """The model batch (before normalisation) of the frames ``indices``: images (B, 3, H, W)
         float32 in [0, 1] (the dark frames too, under ``DARK_IMAGE_KEY`` and ``DARK_EVENTS_KEY``,
-        where the cache has them), state (B, 6), action (B, chunk, 6), action_is_pad (B, chunk).
+        where the cache has them), state (B, 6), action (B, chunk, 6), action_is_pad (B, chunk),
+        and ``task``, a list of B instructions, where the cache has them.
         ``motion_steps`` k > 0 (``EvlaConfig.motion_steps``): the state is the pair (B, 2, 6)
         of the frames k steps earlier (:meth:`earlier_indices`) and now."""
         idx = np.sort(np.asarray(indices))  # memory-map reads in order; the order is restored below
@@ -193,6 +201,9 @@ class TrainingCache:
             out[STATE_KEY] = torch.stack([earlier, out[STATE_KEY]], dim=1)
         out[ACTION_KEY] = torch.from_numpy(np.ascontiguousarray(self.action[idx][order]))
         out["action_is_pad"] = torch.from_numpy(np.ascontiguousarray(self.action_is_pad[idx][order]))
+        if self.task is not None:
+            tasks = self.manifest["tasks"]
+            out["task"] = [tasks[i] for i in self.task[idx][order]]
         return out
 
 
@@ -214,6 +225,7 @@ def open_cache(path: Path) -> TrainingCache:
         episode_index=load("episode_index"),
         dark=load(DARK_IMAGE_KEY) if manifest.get("dark_frames") else None,
         dark_events=load(DARK_EVENTS_KEY) if (manifest.get("dark_frames") or {}).get("events") else None,
+        task=load("task") if manifest.get("tasks") else None,
     )
 
 
@@ -254,6 +266,25 @@ def pooled_stats(parts: list[tuple[int, dict[str, np.ndarray]]]) -> dict[str, li
     return {"mean": mean.astype(np.float32).tolist(), "std": np.sqrt(var).astype(np.float32).tolist()}
 
 
+def frame_tasks(root: Path, ds, table: dict, tasks: list[str]) -> np.ndarray:
+    """(n,) int16: each frame of one dataset's ``table`` (with its ``task_index`` column) as the
+    index of its instruction in ``tasks``; DatasetError naming the dataset and each instruction
+    that ``tasks`` (``EvlaConfig.tasks``) lacks."""
+    meta = ds.meta.tasks
+    names = [] if meta is None else [str(meta.iloc[i].name) for i in range(len(meta))]
+    local = np.asarray(table["task_index"], np.int64)
+    if local.size and (local.min() < 0 or local.max() >= len(names)):
+        raise DatasetError(f"dataset {str(root)!r} has task indices without an entry in meta/tasks.parquet")
+    lookup = {t: i for i, t in enumerate(tasks)}
+    missing = sorted({names[i] for i in np.unique(local) if names[i] not in lookup})
+    if missing:
+        raise DatasetError(
+            f"dataset {str(root)!r} has frames of the instructions {missing}, which the policy's tasks {tasks} "
+            "(EvlaConfig.tasks) do not list"
+        )
+    return np.array([lookup.get(t, -1) for t in names], np.int16)[local]
+
+
 def build_cache(
     datasets: str | Path | list[str | Path],
     config: EvlaConfig,
@@ -287,12 +318,18 @@ def build_cache(
     t0 = time.perf_counter()
     opened = [(open_dataset(root, recording), recording) for root, recording in zip(roots, recordings)]
     spec = config.event_frame_spec
+    columns = [EVENTS_INDEX_KEY, STATE_KEY, ACTION_KEY, "episode_index", "frame_index"]
     tables = [
-        ds.hf_dataset.select_columns(
-            [EVENTS_INDEX_KEY, STATE_KEY, ACTION_KEY, "episode_index", "frame_index"]
-        ).with_format("numpy")[:]
+        ds.hf_dataset.select_columns(columns + (["task_index"] if config.tasks else [])).with_format("numpy")[:]
         for ds, _ in opened
     ]
+    task_all = (
+        np.concatenate(
+            [frame_tasks(root, ds, table, config.tasks) for root, (ds, _), table in zip(roots, opened, tables)]
+        )
+        if config.tasks
+        else None
+    )
     counts = [len(t["episode_index"]) for t in tables]
     n_total = sum(counts)
     keys = list(config.image_keys)
@@ -362,6 +399,8 @@ def build_cache(
         np.save(tmp / "action.npy", action_all)
         np.save(tmp / "action_is_pad.npy", pad_all)
         np.save(tmp / "episode_index.npy", episode_all)
+        if task_all is not None:
+            np.save(tmp / "task.npy", task_all)
         stats = {
             k: pooled_stats([(n, ds.meta.stats[k]) for n, (ds, _) in zip(counts, opened)])
             for k in (STATE_KEY, ACTION_KEY)
@@ -376,6 +415,7 @@ def build_cache(
             "episodes": sum(d["episodes"] for d in per_dataset),
             "event_frame_spec": None if spec is None else EventFrameSpec.to_dict(spec),
             "dark_frames": None if dark_settings is None else {"key": DARK_IMAGE_KEY, **dark_settings},
+            "tasks": list(config.tasks),
             "stats": stats,
             "build_seconds": round(time.perf_counter() - t0, 3),
         }

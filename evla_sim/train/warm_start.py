@@ -11,9 +11,11 @@ at step 0, exactly the image-only policy it came from.
 Rule: every tensor of the source must exist in the new policy with the same shape (so the
 encoder family, widths, input size, readout and chunk size must agree), and every tensor of the
 new policy that the source lacks must belong to the adapter's own modules (the event branch and
-the fusion) or to the motion input (``EvlaConfig.motion_steps``), all zero-initialised where
-they join the image path: a source that would leave part of the image path at random
-initialisation is refused, naming the tensors.
+the fusion), to the motion input (``EvlaConfig.motion_steps``) or to the instruction input
+(``EvlaConfig.tasks``), all zero-initialised where they join the image path: a source that would
+leave part of the image path at random initialisation is refused, naming the tensors. A source
+conditioned on instructions must list the same ones, in the same order, as the new policy (its
+vectors are looked up by position).
 
 The run records where it started in ``<out>/warm_start.json`` (the source folder, relative to
 the working directory when inside it, the SHA-256
@@ -33,6 +35,7 @@ from evla_sim.policies.evla.modeling_evla import EvlaPolicy
 from evla_sim.policies.lerobot_checkpoint import verify_weights
 
 WEIGHTS_FILE = "model.safetensors"
+TASK_TENSOR = "model.task_embedding.weight"
 RECORD_FILE = "warm_start.json"
 
 
@@ -77,15 +80,23 @@ def warm_start(policy: EvlaPolicy, source: str | Path) -> dict:
             f"--init-from {str(source)!r}: tensor shapes differ from the new policy's (encoder widths, "
             f"input size, readout or chunk size): {'; '.join(shapes[:5])}"
         )
+    if TASK_TENSOR in weights:
+        tasks = _source_tasks(path)
+        if tasks != list(policy.config.tasks):
+            raise WarmStartError(
+                f"--init-from {str(source)!r} is conditioned on the instructions {tasks}, the new policy on "
+                f"{list(policy.config.tasks)} (EvlaConfig.tasks): they must be the same, in the same order"
+            )
     adapter_names = {f"model.encoder.{name}" for name, _ in policy.model.encoder.adapter_named_parameters()}
-    if policy.model.motion is not None:
-        adapter_names |= {f"model.motion.{name}" for name, _ in policy.model.motion.named_parameters()}
+    for module in ("motion", "task_embedding"):
+        if getattr(policy.model, module) is not None:
+            adapter_names |= {f"model.{module}.{name}" for name, _ in getattr(policy.model, module).named_parameters()}
     new = sorted(k for k in target if k not in weights)
     outside = [k for k in new if k not in adapter_names]
     if outside:
         raise WarmStartError(
             f"--init-from {str(source)!r} lacks {len(outside)} tensors of the new policy outside the event "
-            f"adapter and the motion input, which would stay random: {', '.join(outside[:5])}"
+            f"adapter, the motion input and the instruction input, which would stay random: {', '.join(outside[:5])}"
         )
     policy.load_state_dict(weights, strict=False)  # copies, converting float16 exports to the policy's dtype
     return {
@@ -95,6 +106,14 @@ def warm_start(policy: EvlaPolicy, source: str | Path) -> dict:
         "new_tensors": len(new),
         "new_parameters": sum(target[k].numel() for k in new),
     }
+
+
+def _source_tasks(weights: Path) -> list[str] | None:
+    """The ``tasks`` of the config beside a weights file (None where it has no readable one)."""
+    try:
+        return list(json.loads((weights.parent / "config.json").read_text()).get("tasks", []))
+    except (OSError, ValueError, TypeError):
+        return None
 
 
 def _shown(path: Path) -> str:

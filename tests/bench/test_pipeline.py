@@ -287,6 +287,36 @@ def test_every_study_adapter_is_made_by_the_one_recipe_and_reads_its_own_event_f
     assert EvlaConfig(fusion="adapter", **base).dark_dropout_lux == [2.0, 25.0]  # the mix keeps the default
 
 
+def test_the_multitask_policy_is_the_per_task_recipe_conditioned_on_each_envs_instruction_at_equal_cost():
+    """Tab. S5's multi-task image-only policy: the per-task image-only recipe plus ``tasks``, the
+    instructions the Sorting and Stacking envs give, trained on both tasks' datasets for the steps
+    of both per-task policies; each task's sweep compares it with that task's own."""
+    import gymnasium as gym
+
+    from evla_sim.bench.paper import study
+    from evla_sim.policies.evla import EvlaConfig
+
+    plans = study.PAPER_STUDY
+    multitask = plans.policy(study.MULTITASK)
+    per_task = [plans.policy(f"image_only_{short}") for short, _, _ in study.TASK_MIXES.values()]
+    assert {k: v for k, v in multitask.config.items() if k != "tasks"} == per_task[0].config == per_task[1].config
+    assert multitask.steps == sum(p.steps for p in per_task)
+    assert sorted(multitask.datasets) == sorted(d for p in per_task for d in p.datasets)
+    instructions = []
+    for task in study.TASK_MIXES:
+        env = gym.make(task, width=86, height=64)
+        try:
+            env.reset(seed=0, options={"config": 0})
+            instructions.append(env.unwrapped.task)
+        finally:
+            env.close()
+    assert EvlaConfig(fusion="image", **multitask.config).tasks == instructions
+    for short, _, _ in study.TASK_MIXES.values():
+        sweep = next(e for e in study.EVALUATIONS if e.name == short)
+        assert study.MULTITASK in sweep.policies
+        assert (study.MULTITASK, f"image_only_{short}") in sweep.paper.comparisons
+
+
 def test_below_half_interpolates_between_the_bracketing_levels():
     assert paper_comparison.below_half({75: 100, 40: 80, 35: 70, 30: 35, 25: 0})["between"] == [35, 30]
     assert np.isclose(paper_comparison.below_half({75: 100, 40: 80, 35: 70, 30: 30})["level"], 32.5)

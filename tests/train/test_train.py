@@ -486,3 +486,54 @@ def test_the_env_gives_the_policy_the_frames_its_training_data_holds(dataset, tm
     if fusion == "overlay":
         assert sum(int(p.sum()) for p in spy.events_only) > 0  # events painted some pixels
     assert float(torch.stack(aps_error).mean()) < 2 / 255  # AV1's error on the APS frame, in [0, 1] units
+
+
+STACK = "Stack the red cube on the green cube."
+
+
+def test_a_task_conditioned_run_reads_each_frames_instruction_and_acts_on_the_envs(dataset, tmp_path, capsys):
+    """``EvlaConfig.tasks``: the cache holds each frame's instruction as LeRobot's own dataset
+    gives it, a dataset with an instruction the config lacks is refused naming it, and the
+    trained policy acts in the env on the env's instruction."""
+    ds = _lerobot(dataset)
+    names = [str(ds.meta.tasks.iloc[i].name) for i in range(len(ds.meta.tasks))]
+    config = tiny("image", tasks=[STACK, *names])
+    cache = build_cache(dataset, config, tmp_path / "cache", progress=False)
+    plain = build_cache(dataset, tiny("image"), tmp_path / "cache", progress=False)
+    assert cache.path != plain.path and plain.task is None and cache.manifest["tasks"] == config.tasks
+    rows = np.array([0, len(cache) // 2, len(cache) - 1])
+    assert cache.batch(rows)["task"] == [ds[int(i)]["task"] for i in rows]
+
+    err = tmp_path / "unknown"
+    assert (
+        main(
+            ["--dataset", str(dataset), "--out", str(err), "--config-json", _json(tmp_path, {**TINY, "tasks": [STACK]})]
+        )
+        == 2
+    )
+    message = capsys.readouterr().err
+    assert names[0] in message and "EvlaConfig.tasks" in message and "Traceback" not in message
+
+    out = tmp_path / "run"
+    argv = ["--dataset", str(dataset), "--out", str(out), "--steps", "4", "--batch-size", "8", "--checkpoint-every",
+            "4", "--config-json", _json(tmp_path, {**TINY, "tasks": config.tasks}), "--threads", "1", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    model = checkpoint_dirs(out)[-1] / "pretrained_model"
+    weight = load_file(str(model / "model.safetensors"))["model.task_embedding.weight"]
+    assert weight.shape == (len(config.tasks), TINY["head_hidden_dim"])
+    assert weight[0].abs().sum() == 0 and weight[1:].abs().sum() > 0  # only the trained instructions moved
+    trained = next(config_id for config_id, color in enumerate(("red", "yellow", "green")) if f" {color} " in names[0])
+    env = gym.make(TASK, width=86, height=64)
+    try:
+        runner = make_evla_policy(env, None, checkpoint=str(model))
+        outcome = run_episode(env, runner, seed=0, options={"config": trained}, max_steps=3)
+        assert env.unwrapped.task == names[0]
+    finally:
+        env.close()
+    assert outcome.steps == 3
+
+
+def _json(folder, fields) -> str:
+    path = folder / f"config_{len(list(folder.glob('config_*.json')))}.json"
+    path.write_text(json.dumps(fields))
+    return str(path)

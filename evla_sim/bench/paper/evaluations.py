@@ -124,18 +124,27 @@ def _task_rows(short: str, image, overlay, adapter, expert: bool = True) -> dict
     return rows
 
 
+MULTITASK = "image_only_multitask"
+"""The one image-only policy of Sorting and Stacking, conditioned on the instruction (the
+study's plan of it: :mod:`evla_sim.bench.paper.study`); each task's sweep scores it beside that
+task's own image-only policy, trained for half its steps."""
+
+
 def _task_lowlight(task: str, short: str, label: str, image, overlay, adapter) -> EvaluationPlan:
-    """Tab. S5's half for one task: its own policies in its own preset ``short`` at 75 .. 20 lux."""
+    """Tab. S5's half for one task: its own policies in its own preset ``short`` at 75 .. 20 lux,
+    and the multi-task image-only policy beside its own (:data:`MULTITASK`)."""
+    rows = _task_rows(short, image, overlay, adapter)
+    rows[MULTITASK] = ("Image only, one policy of both tasks (not in the paper's table)", None)
     return EvaluationPlan(
         short,
         Preset(short, f"paper Tab. S5: {label}, 75 .. 20 lux", lux_conditions(*_TAB1_LUX), tasks=(task,)),
-        (f"image_only_{short}", f"overlay_{short}", f"adapter_{short}", "scripted_expert"),
+        (f"image_only_{short}", f"overlay_{short}", f"adapter_{short}", MULTITASK, "scripted_expert"),
         max_episode_steps=STUDY_EPISODE_STEPS[task],
         paper=PaperTable(
             f"Tab. S5: {label} in low light (trained on 200/100/75/40 lux)",
             _TAB1_LUX,
-            _task_rows(short, image, overlay, adapter),
-            comparisons=_task_pairs(short),
+            rows,
+            comparisons=(*_task_pairs(short), (MULTITASK, f"image_only_{short}")),
         ),
     )
 

@@ -13,7 +13,15 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from evla_sim.bench.paper.evaluations import EVALUATIONS, PICK_PLACE, SORTING, STACKING, EvaluationPlan
+from evla_sim.bench.paper.evaluations import (
+    EVALUATIONS,
+    MULTITASK,
+    PICK_PLACE,
+    SORTING,
+    STACKING,
+    EvaluationPlan,
+)
+from evla_sim.envs.task_spec import load_task_spec
 from evla_sim.values import is_integer
 
 
@@ -312,6 +320,34 @@ def _task_policies(task: str) -> tuple[PolicyPlan, ...]:
 
 
 POLICIES += tuple(plan for task in TASK_MIXES for plan in _task_policies(task))
+
+
+def _multitask_policy() -> PolicyPlan:
+    """Image only for Sorting and Stacking at once, one policy conditioned on the instruction
+    (``EvlaConfig.tasks``: a learned vector per instruction), trained on both tasks' mixes for
+    as many steps as the two per-task image-only policies together: the paper fine-tunes one
+    multi-task policy (Sec. 4.1, "the same multi-task, multi-illumination dataset"), the sim
+    one per task; the ``sorting`` and ``stacking`` sweeps score both at equal training cost."""
+    instructions = []
+    for short, _, _ in TASK_MIXES.values():
+        instruction = load_task_spec(f"{short}.json").instruction
+        if "{" in instruction:  # a colour placeholder: one instruction per colour, not one per task
+            raise ValueError(f"the {short} instruction {instruction!r} varies by episode; list each variant")
+        instructions.append(instruction)
+    datasets = tuple(f"{short}-{mix}" for short, _, _ in TASK_MIXES.values() for mix in ("200lux", "100-40lux"))
+    tasks = " and ".join(label for _, label, _ in TASK_MIXES.values())
+    return PolicyPlan(
+        MULTITASK,
+        datasets,
+        "image",
+        f"E-VLA image-only baseline of {tasks} in one policy conditioned on the instruction, trained on both "
+        "tasks' mixes (200, 100, 75 and 40 lux) for the steps of the two per-task policies together",
+        {**REPLAN, **CNN, "tasks": instructions},
+        steps=4000 * len(TASK_MIXES),
+    )
+
+
+POLICIES += (_multitask_policy(),)
 
 
 @dataclass(frozen=True)

@@ -261,3 +261,32 @@ def check_images(config) -> None:
     if not isinstance(s, (list, tuple)) or not s or not all(is_finite_real(v) and v > 0 for v in s):
         raise ValueError(f"EvlaConfig.retinex_sigmas must be a non-empty list of positive numbers; got {s!r}")
     config.retinex_sigmas = [float(v) for v in s]
+
+
+def check_tasks(config) -> None:
+    """``tasks``: a list of distinct, non-empty instruction strings (empty: unconditioned)."""
+    tasks = config.tasks
+    if not isinstance(tasks, (list, tuple)) or not all(isinstance(t, str) and t.strip() for t in tasks):
+        raise ValueError(f"EvlaConfig.tasks must be a list of non-empty instruction strings; got {tasks!r}")
+    repeated = sorted({t for t in tasks if list(tasks).count(t) > 1})
+    if repeated:
+        raise ValueError(f"EvlaConfig.tasks names an instruction more than once: {repeated}")
+    config.tasks = list(tasks)
+
+
+def task_indices(tasks: list[str], given, size: int) -> list[int]:
+    """The index in ``tasks`` of each of a batch's ``size`` instructions ``given`` (one string
+    for the whole batch, or a list or tuple of ``size``); ValueError naming an instruction the
+    policy was not trained on, with the ones it was, or a wrong count."""
+    if isinstance(given, str):
+        given = [given] * size
+    if not isinstance(given, (list, tuple)) or len(given) != size or not all(isinstance(t, str) for t in given):
+        got = f"{len(given)} items" if isinstance(given, (list, tuple)) else type(given).__name__
+        raise ValueError(f"batch 'task' must be an instruction string or a list of {size}; got {got}")
+    lookup = {t: i for i, t in enumerate(tasks)}
+    unknown = sorted({t for t in given if t not in lookup})
+    if unknown:
+        raise ValueError(
+            f"the policy is conditioned on the instructions {tasks} (EvlaConfig.tasks); got the unknown {unknown}"
+        )
+    return [lookup[t] for t in given]

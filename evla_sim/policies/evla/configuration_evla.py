@@ -170,6 +170,15 @@ class EvlaConfig(PreTrainedConfig):
             and test alike: ``"gamma"`` (``enhance_gamma``), ``"clahe"`` (on LAB lightness) or
             ``"retinex"`` (multi-scale Retinex, ``retinex_sigmas`` in model pixels).
 
+    Task conditioning:
+        tasks: the instructions the policy is conditioned on (``env.unwrapped.task``, a LeRobot
+            dataset's ``task`` column), e.g. Sorting's and Stacking's for one policy of both: each
+            has a learned vector, zero-initialised, added to the action head's first layer (the
+            small family has no language encoder, so an instruction is a symbol; the paper
+            conditions SmolVLA on the text). Training on a frame whose instruction is not listed,
+            or acting on one, is a ValueError naming it. Empty (default): no conditioning, one
+            policy per task.
+
     Head and training:
         head_hidden_dim: hidden width of the action head.
         optimizer_lr, optimizer_weight_decay: AdamW preset (``get_optimizer_preset``).
@@ -231,6 +240,8 @@ class EvlaConfig(PreTrainedConfig):
     clahe_tile: int = 8
     retinex_sigmas: list[float] = field(default_factory=lambda: [2.0, 8.0, 30.0])
 
+    tasks: list[str] = field(default_factory=list)
+
     head_hidden_dim: int = 256
     optimizer_lr: float = 3e-4
     optimizer_weight_decay: float = 1e-4
@@ -242,6 +253,7 @@ class EvlaConfig(PreTrainedConfig):
         checks.check_ints(self)
         checks.check_fusion(self)
         checks.check_images(self)
+        checks.check_tasks(self)
         self._fill_features()
 
     # --- features ----------------------------------------------------------------------------

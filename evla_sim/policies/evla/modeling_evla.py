@@ -14,7 +14,9 @@ feature_dim: a flattened spatial readout by default); concatenated with the norm
 -> chunk_size x 6 normalised actions; L1 loss (as ACT's, over non-padded steps). With
 ``config.motion_steps`` k > 0 the state input is the pair (B, 2, 6) [t - k, t] and the head also
 reads the motion, state[t] - state[t - k], through a zero-initialised linear map added to its
-first layer (:class:`EvlaModel`).
+first layer (:class:`EvlaModel`). With ``config.tasks`` the batch also carries ``task``, the
+instruction (one string, or a list of B as LeRobot's collation gives), and the head adds that
+instruction's learned vector (zero-initialised) to its first layer the same way.
 
 Fusion modes (``config.fusion``; paper Sec. 3.4):
 
@@ -51,6 +53,7 @@ from torch import Tensor, nn
 
 from evla_sim.policies.evla.augment import augment_images, random_shift
 from evla_sim.policies.evla.cnn_encoder import CnnEncoder
+from evla_sim.policies.evla.config_checks import task_indices
 from evla_sim.policies.evla.configuration_evla import (
     ACTION_DIM,
     ACTION_KEY,
@@ -92,6 +95,13 @@ def check_batch(batch: dict, config: EvlaConfig, with_action: bool) -> int:
             size = value.shape[0]
         elif value.shape[0] != size:
             raise ValueError(f"batch {key!r} has batch size {value.shape[0]}, the others {size}")
+    if config.tasks:
+        if "task" not in batch:
+            raise ValueError(
+                f"the batch lacks 'task': the policy is conditioned on the instructions {config.tasks} "
+                "(EvlaConfig.tasks)"
+            )
+        task_indices(config.tasks, batch["task"], int(size))
     return int(size)
 
 
@@ -138,6 +148,11 @@ class EvlaModel(nn.Module):
         if config.motion_steps:
             self.motion = nn.Linear(STATE_DIM, h, bias=False)
             nn.init.zeros_(self.motion.weight)
+        # The instruction: one learned vector per task into the head's first layer, zero at start.
+        self.task_embedding = None
+        if config.tasks:
+            self.task_embedding = nn.Embedding(len(config.tasks), h)
+            nn.init.zeros_(self.task_embedding.weight)
 
     def features(
         self,
@@ -184,10 +199,16 @@ class EvlaModel(nn.Module):
         if fusion_energy:
             feat, energy = feat
         state = batch[STATE_KEY].to(feat.dtype)
-        if self.motion is None:
+        if self.motion is None and self.task_embedding is None:
             out = self.head(torch.cat([feat, state], dim=-1))
-        else:  # state (B, 2, 6): [t - k, t]
-            hidden = self.head[0](torch.cat([feat, state[:, -1]], dim=-1)) + self.motion(state[:, -1] - state[:, 0])
+        else:
+            now = state if self.motion is None else state[:, -1]  # with motion: (B, 2, 6) [t - k, t]
+            hidden = self.head[0](torch.cat([feat, now], dim=-1))
+            if self.motion is not None:
+                hidden = hidden + self.motion(state[:, -1] - state[:, 0])
+            if self.task_embedding is not None:
+                index = task_indices(self.config.tasks, batch["task"], feat.shape[0])
+                hidden = hidden + self.task_embedding(torch.as_tensor(index, device=feat.device))
             out = self.head[1:](hidden)
         out = out.view(-1, self.config.chunk_size, ACTION_DIM)
         return (out, energy) if fusion_energy else out

@@ -75,13 +75,22 @@ def observation_to_model_input(obs: Mapping[str, Any], config: EvlaConfig) -> di
     Returns:
         ``{key: (3, image_height, image_width) float32 in [0, 1]}`` for each of
         ``config.image_keys`` (:func:`observation_to_model_frames` as float) and
-        ``observation.state``: (6,) float32 (not yet normalised).
+        ``observation.state``: (6,) float32 (not yet normalised); with ``config.tasks`` also
+        ``task``, the observation's instruction (a string; LeRobot's pre-processor batches it).
 
     Raises:
         ValueError: naming a missing field or a wrong shape or dtype.
     """
     out: dict[str, torch.Tensor] = {k: to_tensor(f) for k, f in observation_to_model_frames(obs, config).items()}
     out[STATE_KEY] = observation_state(obs)
+    if config.tasks:
+        task = obs.get("task")
+        if not isinstance(task, str):
+            raise ValueError(
+                f"the policy is conditioned on the instructions {config.tasks}: the observation needs 'task', the "
+                f"instruction string (evla_sim.rollout.policy_input gives it); got {task!r}"
+            )
+        out["task"] = task
     return out
 
 
