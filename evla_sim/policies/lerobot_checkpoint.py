@@ -10,13 +10,29 @@ in an env is :mod:`evla_sim.policies.checkpoint_policy`'s job.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
 from pathlib import Path
 
 from evla_sim.events.spec import EventFrameSpec
 from evla_sim.features import EVENT_FRAME_KEY
 from evla_sim.policies.families import register
+
+
+def load_pretrained_policy(policy_class, directory: str | Path, **kwargs):
+    """``policy_class.from_pretrained(directory, local_files_only=True, **kwargs)`` without the line
+    "Loading weights from local directory" that LeRobot 0.6.1's ``PreTrainedPolicy.from_pretrained``
+    prints to stdout on every load (``lerobot/policies/pretrained.py``): a sweep loads its policy
+    once per episode, and the line would fill its log. Everything else (warnings, errors) passes."""
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        policy = policy_class.from_pretrained(directory, local_files_only=True, **kwargs)
+    rest = printed.getvalue().replace("Loading weights from local directory\n", "")
+    if rest:
+        print(rest, end="")
+    return policy
 
 
 def checkpoint_config(directory: str | Path) -> dict | None:
@@ -83,7 +99,7 @@ def load_lerobot_checkpoint(directory: str | Path, device: str | None = None):
     config = PreTrainedConfig.from_pretrained(directory, local_files_only=True)
     if device is not None:
         config.device = device
-    policy = get_policy_class(raw["type"]).from_pretrained(directory, config=config, local_files_only=True)
+    policy = load_pretrained_policy(get_policy_class(raw["type"]), directory, config=config)
     policy.to(policy.config.device)
     pre_file = directory / f"{POLICY_PREPROCESSOR_DEFAULT_NAME}.json"
     if not pre_file.is_file():

@@ -132,12 +132,14 @@ def test_augmentation_and_the_events_stage_train():
 
 # --- checkpoints ------------------------------------------------------------------------------
 @pytest.mark.parametrize("fusion", ["image", "adapter"])
-def test_save_then_load_gives_identical_actions(tmp_path, fusion):
+def test_save_then_load_gives_identical_actions(tmp_path, fusion, capsys):
     config = tiny(fusion)
     policy = make(config, seed=3)
     pre, post = make_evla_pre_post_processors(config, STATS)
     save_evla_checkpoint(tmp_path, policy, pre, post)
+    capsys.readouterr()
     loaded, pre2, post2 = load_evla_checkpoint(tmp_path)
+    assert capsys.readouterr().out == ""  # LeRobot's "Loading weights ..." line, once per sweep episode, is dropped
     assert isinstance(loaded, EvlaPolicy) and loaded.config.fusion == fusion
     assert loaded.config.event_frame == config.event_frame and loaded.config.fusion_depths == config.fusion_depths
 

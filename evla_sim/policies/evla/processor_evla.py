@@ -34,7 +34,7 @@ from evla_sim.features import IMAGE_KEY, OBSERVATION_FIELD, STATE_KEY
 from evla_sim.policies.evla.configuration_evla import EvlaConfig
 from evla_sim.policies.evla.enhance import enhance
 from evla_sim.policies.evla.modeling_evla import EvlaPolicy
-from evla_sim.policies.lerobot_checkpoint import load_processors, verify_weights
+from evla_sim.policies.lerobot_checkpoint import load_pretrained_policy, load_processors, verify_weights
 from evla_sim.policies.observation import observation_frame, observation_state, to_tensor
 
 
@@ -126,7 +126,7 @@ def load_evla_checkpoint(directory: str | Path, device: str | None = None):
     if not (directory / "config.json").is_file():
         raise ValueError(f"{str(directory)!r} is not an EvlaPolicy checkpoint folder (no config.json)")
     verify_weights(directory)
-    policy = EvlaPolicy.from_pretrained(directory, local_files_only=True)
+    policy = load_pretrained_policy(EvlaPolicy, directory)
     if device is not None:  # e.g. a checkpoint trained on CUDA, scored on a CPU-only machine
         policy.config.device = device
         policy.to(device)
