@@ -92,6 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--config-json", type=Path, default=None, help="a JSON object of EvlaConfig fields to override")
     p.add_argument(
+        "--condition-on-task",
+        action="store_true",
+        help="one policy of several tasks: EvlaConfig.tasks = every instruction of the datasets, in the order "
+        "they first appear (their meta/tasks.parquet)",
+    )
+    p.add_argument(
         "--lr-schedule",
         choices=LR_SCHEDULES,
         default=None,
@@ -115,6 +121,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
+
+
+def dataset_instructions(datasets: list[Path]) -> list[str]:
+    """Every instruction of ``datasets`` (LeRobot's ``meta/tasks.parquet``, by task index), each
+    once, in the order they first appear."""
+    from lerobot.datasets.io_utils import load_tasks
+
+    out: list[str] = []
+    for root in datasets:
+        tasks = load_tasks(Path(root))
+        for name in tasks.sort_values("task_index").index:
+            if str(name) not in out:
+                out.append(str(name))
+    return out
 
 
 def make_config(args: argparse.Namespace, recordings: list[dict]) -> EvlaConfig:
@@ -147,6 +167,12 @@ def make_config(args: argparse.Namespace, recordings: list[dict]) -> EvlaConfig:
                 '--config-json {"event_frame": {...}}'
             )
         fields["event_frame"] = stored[0]
+    if args.condition_on_task:
+        if fields.get("tasks"):
+            raise UsageError(
+                "--condition-on-task lists the datasets' instructions; --config-json already gives 'tasks'"
+            )
+        fields["tasks"] = dataset_instructions(args.dataset)
     if args.lr is not None:
         fields["optimizer_lr"] = args.lr
     if args.image_size is not None:
@@ -195,6 +221,7 @@ def run(args: argparse.Namespace) -> int:
                 ("--image-size", args.image_size),
                 ("--seed", args.seed),
                 ("--config-json", args.config_json),
+                ("--condition-on-task", args.condition_on_task or None),
             )
             if value is not None
         ]

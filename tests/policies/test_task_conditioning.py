@@ -124,7 +124,8 @@ def test_the_instructions_survive_save_and_load(tmp_path):
     assert loaded.config.tasks == [SORT, STACK]
     for task in (SORT, STACK):
         assert torch.equal(
-            loaded.predict_action_chunk({**batch(), "task": task}), policy.predict_action_chunk({**batch(), "task": task})
+            loaded.predict_action_chunk({**batch(), "task": task}),
+            policy.predict_action_chunk({**batch(), "task": task}),
         )
 
 

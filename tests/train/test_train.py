@@ -522,6 +522,16 @@ def test_a_task_conditioned_run_reads_each_frames_instruction_and_acts_on_the_en
     weight = load_file(str(model / "model.safetensors"))["model.task_embedding.weight"]
     assert weight.shape == (len(config.tasks), TINY["head_hidden_dim"])
     assert weight[0].abs().sum() == 0 and weight[1:].abs().sum() > 0  # only the trained instructions moved
+    both = ["--dataset", str(dataset), "--steps", "2", "--batch-size", "4", "--checkpoint-every", "2", "--threads", "1",
+            "--no-progress", "--condition-on-task"]  # fmt: skip
+    assert (
+        main([*both, "--out", str(tmp_path / "flag"), "--config-json", _json(tmp_path, {**TINY, "tasks": [STACK]})])
+        == 2
+    )
+    assert "already gives 'tasks'" in capsys.readouterr().err
+    assert main([*both, "--out", str(tmp_path / "flag"), "--config-json", _json(tmp_path, TINY)]) == 0
+    flagged, _, _ = load_evla_checkpoint(checkpoint_dirs(tmp_path / "flag")[-1] / "pretrained_model")
+    assert flagged.config.tasks == names  # the dataset's instructions, by task index
     trained = next(config_id for config_id, color in enumerate(("red", "yellow", "green")) if f" {color} " in names[0])
     env = gym.make(TASK, width=86, height=64)
     try:
