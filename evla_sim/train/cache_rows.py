@@ -76,8 +76,9 @@ def write_episode_rows(
         frames = observation_to_model_frames(obs, config)
         for k in keys:
             images[k][row0 + row] = channels_first(frames[k])
-        if dark is not None:
-            dark.write(row0 + row, obs, int(episode), dark_rng)
+        if dark is not None:  # for overlay fusion the same events over the dark frame
+            paint = (lambda image, t=t_us: builder.overlay(image, t)) if OVERLAY_KEY in keys else None
+            dark.write(row0 + row, obs, int(episode), dark_rng, paint)
         if dark_events is not None:  # the lux of the dark frame just written (None: no camera)
             source = None if dark.camera is None else dark.source_lux(int(episode))
             dark_events.write(row0 + row, obs, builder, t_us, start_us, source, dark.last_lux, events_rng)

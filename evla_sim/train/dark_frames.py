@@ -23,7 +23,7 @@ import numpy as np
 from evla_sim.data.commit import STATE_DIR
 from evla_sim.data.integrity import DatasetError
 from evla_sim.events.spec import EventFrameBuilder
-from evla_sim.policies.evla.configuration_evla import EVENT_FRAME_KEY, IMAGE_KEY, EvlaConfig
+from evla_sim.policies.evla.configuration_evla import EVENT_FRAME_KEY, IMAGE_KEY, OVERLAY_KEY, EvlaConfig
 from evla_sim.policies.evla.processor_evla import observation_to_model_frames
 from evla_sim.records import ResultsFile
 from evla_sim.sensors import ApsConfig, Davis346Config, DvsConfig
@@ -36,8 +36,10 @@ position and episode index; part of the cache key."""
 
 
 def dark_frame_settings(config: EvlaConfig) -> dict | None:
-    """What the dark frames depend on (None: the config's training uses none: a fusion other
-    than ``adapter``, or ``image_dropout=0``)."""
+    """What the dark frames depend on (None: the config's training uses none: an adapter with
+    ``image_dropout=0``, an overlay with ``overlay_image_dropout=0``, another fusion)."""
+    if config.fusion == "overlay" and config.overlay_image_dropout > 0:  # the events over the dark frame
+        return {"lux": list(config.dark_dropout_lux), "seed": DARK_FRAME_SEED, "overlay": True}
     if config.fusion != "adapter" or config.image_dropout <= 0:
         return None
     settings = {"lux": list(config.dark_dropout_lux), "seed": DARK_FRAME_SEED}
@@ -106,9 +108,11 @@ class DarkFrames:
             )
         return self.lux_by_episode[episode]
 
-    def write(self, row: int, obs: dict, episode: int, rng: np.random.Generator) -> None:
+    def write(self, row: int, obs: dict, episode: int, rng: np.random.Generator, paint=None) -> None:
         """The dark twin of ``obs`` (the frame's model observation, full-resolution ``image``)
-        at cache row ``row``."""
+        at cache row ``row``: its APS frame relit, or for overlay fusion ``paint(relit frame)``,
+        the window's events painted over it (``EventFrameBuilder.overlay`` at the row's time);
+        a dataset without a simulated camera gets an all-zero frame."""
         if self.camera is None:
             self.out[row] = 0
             return
@@ -118,7 +122,11 @@ class DarkFrames:
         if lux < source:  # the cache never brightens: at or above the episode's lux the frame stays
             image = relight_aps_frame(np.ascontiguousarray(image), source, lux, rng, self.camera)
         self.drawn_lux.append(min(lux, source))
-        self.out[row] = channels_first(observation_to_model_frames({**obs, "image": image}, self.config)[IMAGE_KEY])
+        dark = {**obs, "image": image}
+        key = IMAGE_KEY
+        if paint is not None:
+            dark["overlay"], key = paint(image), OVERLAY_KEY
+        self.out[row] = channels_first(observation_to_model_frames(dark, self.config)[key])
 
     @property
     def last_lux(self) -> float | None:

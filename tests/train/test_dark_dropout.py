@@ -124,6 +124,63 @@ def test_a_full_dropout_step_uses_the_dark_frames(dataset, tmp_path, monkeypatch
     assert calls == [True, True] and all(np.isfinite(result.losses))
 
 
+def test_the_overlays_dark_twin_is_the_same_events_over_the_relit_frame(dataset, tmp_path):
+    """``overlay_image_dropout``: the cache holds, per frame, the window's events painted over the
+    frame relit at 20 lux, exactly as the env path would paint them over that frame; a training
+    step with dropout 1 feeds them to the encoder, and a batch without them is refused (a black
+    frame would drop the events too)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from evla_sim.data import EventStore
+    from evla_sim.events import EventFrameBuilder
+    from evla_sim.policies.evla.configuration_evla import OVERLAY_KEY
+    from evla_sim.robot import step_time_us
+
+    spec = adapter(dataset).event_frame
+    config = EvlaConfig(
+        **TINY, fusion="overlay", event_frame=spec, overlay_image_dropout=1.0, dark_dropout_lux=[20.0, 20.0]
+    )
+    cache = build_cache(dataset, config, tmp_path / "cache", progress=False)
+    assert cache.manifest["dark_frames"] == {
+        "key": DARK_IMAGE_KEY,
+        "lux": [20.0, 20.0],
+        "seed": DARK_FRAME_SEED,
+        "overlay": True,
+    }
+    plain = build_cache(
+        dataset, EvlaConfig(**TINY, fusion="overlay", event_frame=spec), tmp_path / "cache", progress=False
+    )
+    assert plain.dark is None and plain.path != cache.path
+    np.testing.assert_array_equal(cache.images[OVERLAY_KEY], plain.images[OVERLAY_KEY])  # the lit overlays stay
+
+    ds = LeRobotDataset(REPO, root=dataset)
+    rng = np.random.default_rng([DARK_FRAME_SEED, 0, 0])
+    camera, store = camera_of(dataset), EventStore(dataset)
+    for i in range(3):  # frames 0, 1, 2 of episode 0, in order: the generator's stream
+        item = ds[i]
+        image = (item[IMAGE_KEY].numpy().transpose(1, 2, 0) * 255).round().astype(np.uint8)
+        relit = relight_aps_frame(image, LUX, rng.uniform(20.0, 20.0), rng, camera)
+        builder = EventFrameBuilder(config.event_frame_spec, 64, 86, True)
+        builder.append(store.until_item(item))
+        obs = {"image": relit, "state": item[STATE_KEY].numpy()}
+        obs["overlay"] = builder.overlay(relit, step_time_us(int(item["frame_index"])))
+        want = observation_to_model_input(obs, config)[OVERLAY_KEY]
+        assert torch.equal(cache.batch([i])[DARK_IMAGE_KEY][0], want), i
+    assert cache.dark.mean() < 0.2 * cache.images[OVERLAY_KEY].mean()
+
+    policy = EvlaPolicy(config)
+    pre, _ = make_evla_pre_post_processors(config, cache.stats)
+    batch = pre(cache.batch(np.arange(8)))
+    seen = _encoder_inputs(policy)
+    policy.train()
+    _, info = policy.forward(batch)
+    assert info["image_dropped"] == 1.0 and torch.equal(seen[-1], batch[DARK_IMAGE_KEY])
+    with pytest.raises(ValueError, match=r"overlay_image_dropout needs the batch's"):
+        policy.forward({k: v for k, v in batch.items() if k != DARK_IMAGE_KEY})
+    with pytest.raises(ValueError, match=r"overlay_image_dropout=0.5 applies to fusion='overlay' only"):
+        adapter(dataset, overlay_image_dropout=0.5)
+
+
 def test_a_dataset_without_a_simulated_sensor_gets_black_dark_frames(tmp_path):
     real = {"sensor": {"width": 346, "height": 260, "bayer": True, "exposure_s": 0.01, "source": "replay"}}
     camera, lux, reason = dark_frame_source(tmp_path, real)

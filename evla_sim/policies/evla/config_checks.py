@@ -167,6 +167,14 @@ def check_fusion(config) -> None:
     ):
         raise ValueError(f"EvlaConfig.dark_dropout_lux must be [low, high] lux with 0 < low <= high; got {lux!r}")
     config.dark_dropout_lux = [float(v) for v in lux]
+    dropout = config.overlay_image_dropout
+    if not is_finite_real(dropout) or not 0.0 <= dropout <= 1.0:
+        raise ValueError(f"EvlaConfig.overlay_image_dropout must be in [0, 1]; got {dropout!r}")
+    if dropout > 0 and config.fusion != "overlay":
+        raise ValueError(
+            f"EvlaConfig.overlay_image_dropout={dropout!r} applies to fusion='overlay' only (the adapter's is "
+            f"image_dropout); fusion is {config.fusion!r}"
+        )
     if not is_finite_real(config.event_dropout) or not 0.0 <= config.event_dropout <= 1.0:
         raise ValueError(f"EvlaConfig.event_dropout must be in [0, 1]; got {config.event_dropout!r}")
     if config.event_dropout > 0 and config.fusion != "adapter":

@@ -129,7 +129,8 @@ class EvlaConfig(PreTrainedConfig):
             frame is replaced by a dark frame (0.5 as in the paper's event-adapter training): the
             training cache's relit frame of the same scene (``dark_dropout_lux``) where the batch
             carries one (:data:`DARK_IMAGE_KEY`), else an all-zero (black) frame.
-        dark_dropout_lux: adapter with ``image_dropout > 0`` only: [low, high] scene illuminance
+        dark_dropout_lux: adapter with ``image_dropout > 0`` (or overlay with ``overlay_image_dropout
+            > 0``) only: [low, high] scene illuminance
             (lux, 0 < low <= high) of the dark frames: the training cache re-simulates each APS
             frame at a lux drawn uniformly from this range
             (:func:`evla_sim.sensors.relight.relight_aps_frame`); the default 2-25 lux is the
@@ -138,6 +139,13 @@ class EvlaConfig(PreTrainedConfig):
             also the one of the dark frame's lux (the training cache adds the shot noise the
             DVS would give there, :mod:`evla_sim.sensors.relight_events`; :data:`DARK_EVENTS_KEY`),
             so that it looks like the dark in both inputs; False: the recorded event frame.
+        overlay_image_dropout: overlay only: the probability, per sample and training step, that
+            the overlay image is replaced by the same window's events painted over the frame's dark
+            twin (the APS frame re-simulated at a lux of ``dark_dropout_lux``, as the adapter's
+            dropped frames; the training cache's :data:`DARK_IMAGE_KEY`), so that the encoder also
+            learns events over a dark frame; 0 (default): off, the paper's overlay, which only its
+            pretrained SigLIP carries into the dark. It needs ``evla-train``'s cache (LeRobot's
+            own trainer has no dark frames: a ValueError).
         event_dropout: adapter only: the probability, per sample and training step, that the event
             frame of a sample whose APS frame is kept is replaced by an all-zero frame (no events:
             a still scene's frame), so that the fused policy also learns to act from the lit
@@ -225,6 +233,7 @@ class EvlaConfig(PreTrainedConfig):
     image_dropout: float = 0.5
     dark_dropout_lux: list[float] = field(default_factory=lambda: [2.0, 25.0])
     dark_events: bool = False
+    overlay_image_dropout: float = 0.0
     event_dropout: float = 0.0
     lit_fusion_penalty: float = 0.0
     train_stage: str = "joint"

@@ -24,7 +24,8 @@ Fusion modes (``config.fusion``; paper Sec. 3.4):
 * ``overlay``: the overlay image I^o of Eqs. 4-5 (each pixel with an event in the window takes the
   colour c(p) of its latest event's polarity, the others keep the APS frame), built from the raw
   events by ``EventFrameBuilder.overlay`` before the model; the model is the image-only one, so
-  overlay fusion adds no parameter.
+  overlay fusion adds no parameter. With ``overlay_image_dropout`` a sample's overlay is, with
+  that probability, the same events over its dark frame (the training cache's relit twin).
 * ``adapter``: Eq. 6, the APS frame and the event frame through the encoder with its event
   branch (:class:`.encoder.EvlaEncoder` or :class:`.cnn_encoder.CnnEncoder`). While training, each sample's APS frame is replaced by a dark frame
   with probability ``image_dropout``: the batch's ``observation.images.wrist_dark``
@@ -161,9 +162,11 @@ class EvlaModel(nn.Module):
         drop_events: Tensor | None = None,
         fusion_energy: bool = False,
     ) -> Tensor | tuple[Tensor, Tensor]:
-        """The visual feature (B, encoder.feature_dim). ``drop_image``: (B,) bool, adapter only:
+        """The visual feature (B, encoder.feature_dim). ``drop_image``: (B,) bool: adapter
         samples whose APS frame is replaced by their dark frame (``batch[DARK_IMAGE_KEY]``, the
-        shape of the APS input) or, where the batch has none, by a black (all-zero) frame; their
+        shape of the APS input) or, where the batch has none, by a black (all-zero) frame, and
+        overlay samples whose overlay is replaced by its dark twin (``batch[DARK_IMAGE_KEY]``, the
+        same events over the dark frame; required); the adapter's
         event frame then by their dark event frame where the batch has one
         (``batch[DARK_EVENTS_KEY]``, ``dark_events``), else it stays. ``drop_events``: (B,) bool,
         adapter only: samples whose event frame is replaced by an all-zero one (no events).
@@ -174,6 +177,11 @@ class EvlaModel(nn.Module):
         events = batch[EVENT_FRAME_KEY] if self.config.fusion == "adapter" else None
         if drop_image is not None and bool(drop_image.any()):
             dark = batch.get(DARK_IMAGE_KEY)
+            if dark is None and self.config.fusion == "overlay":  # a black frame would drop the events too
+                raise ValueError(
+                    f"overlay_image_dropout needs the batch's {DARK_IMAGE_KEY!r} (the events over each frame's dark "
+                    "twin), which evla-train's cache gives and LeRobot's own trainer does not"
+                )
             first = _replace_samples(
                 first, torch.zeros_like(first) if dark is None else dark, drop_image, keys[0], DARK_IMAGE_KEY
             )
@@ -330,11 +338,14 @@ class EvlaPolicy(PreTrainedPolicy):
 
     def sample_image_dropout(self, batch_size: int) -> Tensor | None:
         """(B,) bool: samples whose APS frame is dropped this step (replaced by their dark frame:
-        :meth:`EvlaModel.features`); None outside training, for fusions other than ``adapter``,
-        or with ``image_dropout=0``."""
-        if not self.training or self.config.fusion != "adapter" or self.config.image_dropout <= 0:
+        :meth:`EvlaModel.features`), with probability ``image_dropout`` for the adapter and
+        ``overlay_image_dropout`` for the overlay; None outside training, for the other fusions,
+        or where that probability is 0."""
+        rate = {"adapter": self.config.image_dropout, "overlay": self.config.overlay_image_dropout}
+        p = rate.get(self.config.fusion, 0.0)
+        if not self.training or p <= 0:
             return None
-        return torch.rand(batch_size, generator=self._generator) < self.config.image_dropout
+        return torch.rand(batch_size, generator=self._generator) < p
 
     def sample_event_dropout(self, batch_size: int, drop_image: Tensor | None) -> Tensor | None:
         """(B,) bool: samples whose event frame is dropped this step (an all-zero frame), drawn
