@@ -68,7 +68,7 @@ from evla_sim.policies.evla.configuration_evla import (
     DARK_IMAGE_KEY,
     EvlaConfig,
 )
-from evla_sim.train.cache_rows import write_action_rows, write_dataset_rows
+from evla_sim.train.cache_rows import frame_tasks, write_action_rows, write_dataset_rows
 from evla_sim.train.cache_workers import cache_workers, write_episodes_in_pool
 from evla_sim.train.dark_frames import DarkEvents, DarkFrames, dark_frame_settings, dark_frame_source
 
@@ -264,25 +264,6 @@ def pooled_stats(parts: list[tuple[int, dict[str, np.ndarray]]]) -> dict[str, li
     mean = (n[:, None] * means).sum(0) / n.sum()
     var = (n[:, None] * (stds**2 + (means - mean) ** 2)).sum(0) / n.sum()
     return {"mean": mean.astype(np.float32).tolist(), "std": np.sqrt(var).astype(np.float32).tolist()}
-
-
-def frame_tasks(root: Path, ds, table: dict, tasks: list[str]) -> np.ndarray:
-    """(n,) int16: each frame of one dataset's ``table`` (with its ``task_index`` column) as the
-    index of its instruction in ``tasks``; DatasetError naming the dataset and each instruction
-    that ``tasks`` (``EvlaConfig.tasks``) lacks."""
-    meta = ds.meta.tasks
-    names = [] if meta is None else [str(meta.iloc[i].name) for i in range(len(meta))]
-    local = np.asarray(table["task_index"], np.int64)
-    if local.size and (local.min() < 0 or local.max() >= len(names)):
-        raise DatasetError(f"dataset {str(root)!r} has task indices without an entry in meta/tasks.parquet")
-    lookup = {t: i for i, t in enumerate(tasks)}
-    missing = sorted({names[i] for i in np.unique(local) if names[i] not in lookup})
-    if missing:
-        raise DatasetError(
-            f"dataset {str(root)!r} has frames of the instructions {missing}, which the policy's tasks {tasks} "
-            "(EvlaConfig.tasks) do not list"
-        )
-    return np.array([lookup.get(t, -1) for t in names], np.int16)[local]
 
 
 def build_cache(

@@ -1,13 +1,17 @@
 """One dataset's rows of the training cache (:mod:`evla_sim.train.cache`): its APS frames
 decoded once per episode in time order, its event input rebuilt from the raw-event side files,
-the dark twins of both where the config uses them, and the action chunks."""
+the dark twins of both where the config uses them, the action chunks, and each frame's
+instruction for a policy conditioned on them."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from evla_sim.data.features import ACTION_KEY, EVENTS_INDEX_KEY, IMAGE_KEY, STATE_KEY
+from evla_sim.data.integrity import DatasetError
 from evla_sim.events.spec import EventFrameBuilder
 from evla_sim.policies.evla.configuration_evla import EVENT_FRAME_KEY, OVERLAY_KEY
 from evla_sim.policies.evla.processor_evla import observation_to_model_frames
@@ -104,3 +108,22 @@ def write_dataset_rows(
     for episode in np.unique(table["episode_index"]):
         write_episode_rows(ds, recording, table, store, config, images, row0, int(episode), dark, dark_events, bar)
     write_action_rows(table, config, action_all, pad_all, row0)
+
+
+def frame_tasks(root: Path, ds, table: dict, tasks: list[str]) -> np.ndarray:
+    """(n,) int16: each frame of one dataset's ``table`` (with its ``task_index`` column) as the
+    index of its instruction in ``tasks``; DatasetError naming the dataset and each instruction
+    that ``tasks`` (``EvlaConfig.tasks``) lacks."""
+    meta = ds.meta.tasks
+    names = [] if meta is None else [str(meta.iloc[i].name) for i in range(len(meta))]
+    local = np.asarray(table["task_index"], np.int64)
+    if local.size and (local.min() < 0 or local.max() >= len(names)):
+        raise DatasetError(f"dataset {str(root)!r} has task indices without an entry in meta/tasks.parquet")
+    lookup = {t: i for i, t in enumerate(tasks)}
+    missing = sorted({names[i] for i in np.unique(local) if names[i] not in lookup})
+    if missing:
+        raise DatasetError(
+            f"dataset {str(root)!r} has frames of the instructions {missing}, which the policy's tasks {tasks} "
+            "(EvlaConfig.tasks) do not list"
+        )
+    return np.array([lookup.get(t, -1) for t in names], np.int16)[local]

@@ -8,6 +8,7 @@ here too.
 from __future__ import annotations
 
 import itertools
+from collections import Counter
 
 import numpy as np
 
@@ -276,7 +277,7 @@ def check_tasks(config) -> None:
     tasks = config.tasks
     if not isinstance(tasks, (list, tuple)) or not all(isinstance(t, str) and t.strip() for t in tasks):
         raise ValueError(f"EvlaConfig.tasks must be a list of non-empty instruction strings; got {tasks!r}")
-    repeated = sorted({t for t in tasks if list(tasks).count(t) > 1})
+    repeated = sorted(t for t, n in Counter(tasks).items() if n > 1)
     if repeated:
         raise ValueError(f"EvlaConfig.tasks names an instruction more than once: {repeated}")
     config.tasks = list(tasks)
